@@ -1,0 +1,86 @@
+"""Validation helpers shared by the frozen dataclasses of the scene model.
+
+Every check raises :class:`ScenarioError` whose message names the field and the allowed range,
+so a TOML loader can prefix the path (``timing.camera2.exposure_s``) and the CLI can print it as
+one line.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+class ScenarioError(ValueError):
+    """A scenario value is missing, of the wrong type or out of range."""
+
+
+def check_real(name: str, value: Any, lo: float | None = None, hi: float | None = None,
+               *, lo_open: bool = False, hi_open: bool = False, unit: str = "") -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ScenarioError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    rng = _range_text(lo, hi, lo_open, hi_open, unit)
+    if not math.isfinite(value):
+        raise ScenarioError(f"{name} must be finite{rng}, got {value}")
+    if lo is not None and (value < lo or (lo_open and value == lo)):
+        raise ScenarioError(f"{name} must be{rng}, got {value:g}")
+    if hi is not None and (value > hi or (hi_open and value == hi)):
+        raise ScenarioError(f"{name} must be{rng}, got {value:g}")
+    return value
+
+
+def check_int(name: str, value: Any, lo: int | None = None, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ScenarioError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+    rng = _range_text(lo, hi, False, False, "")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ScenarioError(f"{name} must be an integer{rng}, got {value}")
+    return int(value)
+
+
+def check_vector(name: str, value: Any, length: int | None = None, *, unit: str = "") -> tuple:
+    """A flat sequence of finite reals, returned as a tuple of floats."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{name} must be a list of numbers, got {value!r}") from None
+    if arr.ndim != 1 or (length is not None and arr.shape[0] != length):
+        want = f"{length} numbers" if length is not None else "a flat list of numbers"
+        raise ScenarioError(f"{name} must be {want}{' in ' + unit if unit else ''}, got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(f"{name} must be finite, got {value!r}")
+    return tuple(float(x) for x in arr)
+
+
+def check_points(name: str, value: Any, *, min_count: int = 1, unit: str = "mm") -> tuple:
+    """(N, 3) finite points, returned as a tuple of 3-tuples."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{name} must be a list of [x, y, z] in {unit}, got {value!r}") from None
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < min_count:
+        raise ScenarioError(f"{name} must be at least {min_count} points [x, y, z] in {unit}, "
+                            f"got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(f"{name} must be finite")
+    return tuple(tuple(float(x) for x in row) for row in arr)
+
+
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ScenarioError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
+
+
+def _range_text(lo, hi, lo_open, hi_open, unit) -> str:
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{u}"
+    if lo is not None:
+        return f" {'>' if lo_open else '>='} {lo:g}{u}"
+    if hi is not None:
+        return f" {'<' if hi_open else '<='} {hi:g}{u}"
+    return ""

@@ -1,0 +1,118 @@
+"""Tool motion: the pose ``T_cam1_tool(t)`` as a function of time.
+
+Every motion has ``poses(t)`` batched over any shape of times (s), returning rotation matrices
+(..., 3, 3) and translations (..., 3) in mm of ``T_cam1_tool`` (tool frame -> camera 1).
+Angular velocities are rotation vectors per second in the camera-1 frame, about the tool origin
+(``Linear``) or about the pivot point (``Pivot``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from ._fields import ScenarioError, check_real, check_vector
+from .pose import Pose
+
+
+@dataclass(frozen=True)
+class Static:
+    pose: Pose = field(default_factory=lambda: Pose(t_mm=(250.0, 0.0, 1500.0)))
+    kind = "static"
+
+    def poses(self, t):
+        t = np.asarray(t, dtype=float)
+        return np.broadcast_to(self.pose.R, t.shape + (3, 3)).copy(), np.broadcast_to(self.pose.t, t.shape + (3,)).copy()
+
+
+@dataclass(frozen=True)
+class Linear:
+    """Constant linear and angular velocity from ``pose`` at t = 0."""
+
+    pose: Pose = field(default_factory=lambda: Pose(t_mm=(250.0, 0.0, 1500.0)))
+    velocity_mm_s: tuple = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: tuple = (0.0, 0.0, 0.0)
+    kind = "linear"
+
+    def __post_init__(self):
+        object.__setattr__(self, "velocity_mm_s", check_vector("velocity_mm_s", self.velocity_mm_s, 3, unit="mm/s"))
+        object.__setattr__(self, "angular_velocity_rad_s",
+                           check_vector("angular_velocity_rad_s", self.angular_velocity_rad_s, 3, unit="rad/s"))
+
+    def poses(self, t):
+        t = np.asarray(t, dtype=float)
+        w = np.asarray(self.angular_velocity_rad_s)
+        R = (Rotation.from_rotvec(t.reshape(-1, 1) * w) * Rotation.from_rotvec(self.pose.rotvec_rad)).as_matrix()
+        p = self.pose.t + t[..., None] * np.asarray(self.velocity_mm_s)
+        return R.reshape(t.shape + (3, 3)), p
+
+
+@dataclass(frozen=True)
+class Pivot:
+    """The tool turns about a fixed point that its tip (``tip_mm``, tool frame) stays on.
+
+    ``rotvec_rad`` is the tool orientation at t = 0; it then turns at ``angular_velocity_rad_s``
+    for ``t`` in [0, ``period_s``/2] and back, a sweep that keeps the tool inside a cone.
+    """
+
+    pivot_mm: tuple = (250.0, 100.0, 1500.0)
+    tip_mm: tuple = (0.0, -85.0, 0.0)
+    rotvec_rad: tuple = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: tuple = (0.0, 0.5, 0.0)
+    period_s: float = 2.0
+    kind = "pivot"
+
+    def __post_init__(self):
+        for name, unit in (("pivot_mm", "mm"), ("tip_mm", "mm"), ("rotvec_rad", "rad"),
+                           ("angular_velocity_rad_s", "rad/s")):
+            object.__setattr__(self, name, check_vector(name, getattr(self, name), 3, unit=unit))
+        check_real("period_s", self.period_s, 0.0, 1e6, lo_open=True, unit="s")
+
+    def poses(self, t):
+        t = np.asarray(t, dtype=float)
+        half = self.period_s / 2.0
+        phase = np.mod(t, self.period_s)
+        s = np.where(phase <= half, phase, self.period_s - phase)  # triangle wave, 0..half
+        w = np.asarray(self.angular_velocity_rad_s)
+        R = (Rotation.from_rotvec(s.reshape(-1, 1) * w) * Rotation.from_rotvec(self.rotvec_rad)).as_matrix()
+        R = R.reshape(t.shape + (3, 3))
+        p = np.asarray(self.pivot_mm) - R @ np.asarray(self.tip_mm)
+        return R, p
+
+
+@dataclass(frozen=True)
+class Keyframes:
+    """Poses at given times, linear in position and slerp in rotation, held outside."""
+
+    times_s: tuple
+    positions_mm: tuple
+    rotvecs_rad: tuple
+    kind = "keyframes"
+
+    def __post_init__(self):
+        times = check_vector("times_s", self.times_s, unit="s")
+        object.__setattr__(self, "times_s", times)
+        n = len(times)
+        if n < 2 or np.any(np.diff(times) <= 0):
+            raise ScenarioError("times_s must hold at least 2 strictly increasing times")
+        for name in ("positions_mm", "rotvecs_rad"):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (n, 3) or not np.all(np.isfinite(arr)):
+                raise ScenarioError(f"{name} must be {n} finite [x, y, z] rows (one per time), got shape {arr.shape}")
+            object.__setattr__(self, name, tuple(tuple(map(float, r)) for r in arr))
+
+    def poses(self, t):
+        t = np.asarray(t, dtype=float)
+        times = np.asarray(self.times_s)
+        tc = np.clip(t, times[0], times[-1]).reshape(-1)
+        slerp = Slerp(times, Rotation.from_rotvec(np.asarray(self.rotvecs_rad)))
+        R = slerp(tc).as_matrix().reshape(t.shape + (3, 3))
+        pos = np.asarray(self.positions_mm)
+        p = np.stack([np.interp(tc, times, pos[:, k]) for k in range(3)], axis=-1).reshape(t.shape + (3,))
+        return R, p
+
+
+MOTIONS = {cls.kind: cls for cls in (Static, Linear, Pivot, Keyframes)}
+Motion = Static | Linear | Pivot | Keyframes

@@ -1,0 +1,73 @@
+"""Rigid poses named by frames.
+
+Convention: ``T_A_B`` maps coordinates in frame B into frame A, ``p_A = T_A_B @ p_B``, so frames
+cancel when composing (``T_A_C = T_A_B @ T_B_C``). Rotations are stored as rotation vectors in
+rad (axis times angle), translations in mm. Batched helpers work on (..., 3, 3) rotation matrices
+and (..., 3) translations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ._fields import check_vector
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform ``T_A_B``: ``p_A = R @ p_B + t``."""
+
+    rotvec_rad: tuple = (0.0, 0.0, 0.0)
+    t_mm: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "rotvec_rad", check_vector("rotvec_rad", self.rotvec_rad, 3))
+        object.__setattr__(self, "t_mm", check_vector("t_mm", self.t_mm, 3, unit="mm"))
+
+    @classmethod
+    def from_matrix(cls, T: np.ndarray) -> "Pose":
+        T = np.asarray(T, dtype=float)
+        return cls(tuple(Rotation.from_matrix(T[:3, :3]).as_rotvec()), tuple(T[:3, 3]))
+
+    @classmethod
+    def from_rt(cls, R: np.ndarray, t: np.ndarray) -> "Pose":
+        return cls(tuple(Rotation.from_matrix(R).as_rotvec()), tuple(np.asarray(t, float)))
+
+    @property
+    def R(self) -> np.ndarray:
+        return Rotation.from_rotvec(self.rotvec_rad).as_matrix()
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.asarray(self.t_mm)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t_mm
+        return T
+
+    def inverse(self) -> "Pose":
+        R = self.R
+        return Pose.from_rt(R.T, -R.T @ self.t)
+
+    def __matmul__(self, other: "Pose") -> "Pose":
+        return Pose.from_matrix(self.matrix @ other.matrix)
+
+
+def apply(R: np.ndarray, t: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Transform points: ``R`` (..., 3, 3), ``t`` (..., 3), ``points`` (..., N, 3) -> (..., N, 3)."""
+    return np.einsum("...ij,...nj->...ni", R, points) + t[..., None, :]
+
+
+def quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) as (w, x, y, z), w >= 0."""
+    R = np.asarray(R, dtype=float)
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()  # scipy: x, y, z, w
+    q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    return q.reshape(R.shape[:-2] + (4,))

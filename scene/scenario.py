@@ -1,0 +1,287 @@
+"""A scenario: everything needed to render an image set, as plain frozen data, and its TOML form.
+
+``Scenario.from_toml`` accepts presets (``rig.preset``, ``tools[].builtin``) and fills defaults;
+``to_toml`` writes the fully resolved scenario, which ``from_toml`` reads back to an equal object,
+so ``DIR/scenario.toml`` reproduces an image set exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._fields import ScenarioError, check_choice, check_int, check_real, check_vector
+from .camera import Camera
+from .motion import MOTIONS, Keyframes, Linear, Motion, Pivot, Static
+from .pose import Pose
+from .rig import StereoRig, preset
+from .sensor import Sensor
+from .timing import ExposureTiming
+from .tools import MarkerTool, ToolBody, builtin_tool
+
+PROFILES = ("flat", "cosine")
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How pixels are integrated.
+
+    ``supersampling`` point samples per pixel axis (an exact box filter over the pixel);
+    ``time_samples`` instants per exposure (0 = chosen from the motion so that consecutive
+    instants move a marker by at most ``max_step_px``); every instant, and at least
+    ``min_passes`` of them, uses its own sub-pixel offset of the sample grid, so a static marker
+    is still integrated with ``min_passes`` x ``supersampling``^2 distinct samples per pixel.
+    ``profile`` is the marker's radiance across its disc: ``flat`` (ideal retro-reflector) or
+    ``cosine`` (cos(angle between normal and line of sight) ** ``profile_exponent``).
+    """
+
+    supersampling: int = 4
+    time_samples: int = 0
+    max_step_px: float = 0.25
+    max_time_samples: int = 64
+    min_passes: int = 4
+    profile: str = "flat"
+    profile_exponent: float = 1.0
+
+    def __post_init__(self):
+        check_int("supersampling", self.supersampling, 1, 32)
+        check_int("time_samples", self.time_samples, 0, 1024)
+        check_real("max_step_px", self.max_step_px, 0.01, 10.0, unit="px")
+        check_int("max_time_samples", self.max_time_samples, 1, 1024)
+        check_int("min_passes", self.min_passes, 1, 64)
+        check_choice("profile", self.profile, PROFILES)
+        check_real("profile_exponent", self.profile_exponent, 0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class StereoTiming:
+    camera1: ExposureTiming = field(default_factory=ExposureTiming)
+    camera2: ExposureTiming = field(default_factory=ExposureTiming)
+
+    def __getitem__(self, index: int) -> ExposureTiming:
+        return (self.camera1, self.camera2)[index]
+
+
+@dataclass(frozen=True)
+class ToolInstance:
+    """A tool in the scene and how it moves (``T_cam1_tool(t)``)."""
+
+    tool: MarkerTool
+    motion: Motion = field(default_factory=Static)
+
+
+@dataclass(frozen=True)
+class Stray:
+    """A bright spot that is not a marker (a specular glint, another tracker's LED): a sphere
+    at a fixed place in camera 1, ``brightness`` relative to a marker."""
+
+    position_mm: tuple
+    radius_mm: float = 3.0
+    brightness: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "position_mm", check_vector("position_mm", self.position_mm, 3, unit="mm"))
+        check_real("radius_mm", self.radius_mm, 0.0, 100.0, lo_open=True, unit="mm")
+        check_real("brightness", self.brightness, 0.0, 1.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "default"
+    frames: int = 60
+    frame_rate_hz: float = 60.0
+    seed: int = 0
+    noise: bool = True
+    rig: StereoRig = field(default_factory=lambda: preset("vega"))
+    timing: StereoTiming = field(default_factory=StereoTiming)
+    sensor: Sensor = field(default_factory=Sensor)
+    render: RenderSettings = field(default_factory=RenderSettings)
+    tools: tuple = ()
+    strays: tuple = ()
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ScenarioError(f"name must be a non-empty string, got {self.name!r}")
+        check_int("frames", self.frames, 1, 10_000_000)
+        check_real("frame_rate_hz", self.frame_rate_hz, 0.0, 1e5, lo_open=True, unit="Hz")
+        check_int("seed", self.seed, 0, 2 ** 63 - 1)
+        if not isinstance(self.noise, bool):
+            raise ScenarioError(f"noise must be true or false, got {self.noise!r}")
+        object.__setattr__(self, "tools", tuple(self.tools))
+        object.__setattr__(self, "strays", tuple(self.strays))
+        names = [ti.tool.name for ti in self.tools]
+        if len(set(names)) != len(names):
+            raise ScenarioError(f"tools: tool names must be unique, got {names}")
+        for k in (0, 1):
+            t = self.timing[k]
+            if t.exposure_delay_s + t.exposure_s > 1.0 / self.frame_rate_hz:
+                raise ScenarioError(f"timing.camera{k + 1}.exposure_s: exposure (+ delay) must fit in one frame "
+                                    f"period of {1.0 / self.frame_rate_hz:g} s, got {t.exposure_delay_s + t.exposure_s:g} s")
+
+    def replace(self, **changes) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+    # --- TOML -------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return _to_plain(self)
+
+    def to_toml(self) -> str:
+        import tomli_w
+
+        return tomli_w.dumps(self.to_dict())
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Scenario":
+        return _from_plain(cls, data, "")
+
+    @classmethod
+    def from_toml(cls, text: str) -> "Scenario":
+        try:
+            import tomllib
+        except ModuleNotFoundError:  # Python 3.10
+            import tomli as tomllib
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"not valid TOML: {exc}") from None
+        return cls.from_dict(data)
+
+    @classmethod
+    def load(cls, path) -> "Scenario":
+        from pathlib import Path
+
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ScenarioError(f"cannot read scenario {p}: {exc.strerror}") from None
+        try:
+            return cls.from_toml(text)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{p}: {exc}") from None
+
+
+# --- plain <-> dataclass --------------------------------------------------------------------
+
+def _to_plain(obj):
+    if dataclasses.is_dataclass(obj):
+        out = {}
+        if hasattr(type(obj), "kind") and type(obj) in MOTIONS.values():
+            out["kind"] = type(obj).kind
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if v is None:
+                continue
+            if isinstance(obj, ToolInstance) and f.name == "tool":
+                out.update(_to_plain(v))  # a tool's fields sit beside its motion in [[tools]]
+                continue
+            out[f.name] = _to_plain(v)
+        return out
+    if isinstance(obj, (tuple, list)):
+        return [_to_plain(v) for v in obj]
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    return obj
+
+
+def _prefix(path: str, exc: ScenarioError) -> ScenarioError:
+    msg = str(exc)
+    return ScenarioError(msg if not path or msg.startswith(path) else f"{path}.{msg}")
+
+
+def _from_plain(cls, data, path: str):
+    where = path or "scenario"
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{where} must be a table, got {type(data).__name__}")
+    data = dict(data)
+    if cls is StereoRig and "preset" in data:
+        name = data.pop("preset")
+        if data:
+            raise ScenarioError(f"{where}: give either preset or explicit cameras, not both "
+                                f"(extra: {', '.join(sorted(data))})")
+        try:
+            return preset(name)
+        except ScenarioError as exc:
+            raise _prefix("", ScenarioError(f"{where}.{str(exc)[4:]}" if str(exc).startswith("rig.") else str(exc)))
+    if cls is ToolInstance:
+        motion = data.pop("motion", None)
+        base = {}
+        if "builtin" in data:
+            try:
+                base = _to_plain(builtin_tool(data.pop("builtin")))
+            except ScenarioError as exc:
+                raise _prefix(where, exc) from None
+        tool = _from_plain(MarkerTool, {**base, **data}, where)
+        m = Static() if motion is None else _motion_from_plain(motion, f"{where}.motion")
+        return ToolInstance(tool, m)
+    hints = typing.get_type_hints(cls)
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ScenarioError(f"{where}.{unknown[0]} is not a field of {cls.__name__} "
+                            f"(fields: {', '.join(names)})")
+    kwargs = {}
+    for name, f in names.items():
+        sub = f"{path}.{name}" if path else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ScenarioError(f"{sub} is missing")
+            continue
+        kwargs[name] = _value_from_plain(hints[name], data[name], sub, cls, name)
+    try:
+        return cls(**kwargs)
+    except ScenarioError as exc:
+        raise _prefix(path, exc) from None
+
+
+def _value_from_plain(tp, value, path, owner, name):
+    if owner is Scenario and name == "tools":
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path} must be an array of tables ([[tools]])")
+        return tuple(_from_plain(ToolInstance, v, f"{path}[{i}]") for i, v in enumerate(value))
+    if owner is Scenario and name == "strays":
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path} must be an array of tables ([[strays]])")
+        return tuple(_from_plain(Stray, v, f"{path}[{i}]") for i, v in enumerate(value))
+    args = typing.get_args(tp) if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union else ()
+    if args:  # Optional[dataclass]
+        tp = next(a for a in args if a is not type(None))
+    if dataclasses.is_dataclass(tp):
+        return _from_plain(tp, value, path)
+    if tp is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def _motion_from_plain(data, path):
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path} must be a table")
+    data = dict(data)
+    kind = data.pop("kind", None)
+    if kind not in MOTIONS:
+        raise ScenarioError(f"{path}.kind must be one of {', '.join(map(repr, MOTIONS))}, got {kind!r}")
+    return _from_plain(MOTIONS[kind], data, path)
+
+
+# --- the built-in default -------------------------------------------------------------------
+
+def default_scenario(frames: int = 60) -> Scenario:
+    """Tool 1 of seed 001 crossing the middle of the Vega-like working volume at 0.6 m/s while
+    turning, 5 ms exposures, camera 2 triggered 5 ms late: both blur (about 1.3 px) and the
+    trigger offset (3 mm of travel, about 1.3 px) show in the pixels."""
+    rig = preset("vega")
+    T_cam1_rig = rig.T_cam1_rig
+    R = T_cam1_rig.R
+    # Tool z (normal of the marker plane) towards the cameras, its tip pointing down (+y).
+    start_rig = Pose((np.pi, 0.0, 0.0), (-300.0, 0.0, 1500.0))
+    start = T_cam1_rig @ start_rig
+    motion = Linear(start, tuple(R @ np.array([600.0, 0.0, 0.0])), tuple(R @ np.array([0.0, 0.6, 0.2])))
+    return Scenario(
+        name="default", frames=frames, frame_rate_hz=60.0, seed=0, rig=rig,
+        timing=StereoTiming(ExposureTiming(0.0, 5e-3), ExposureTiming(5e-3, 5e-3)),
+        tools=(ToolInstance(builtin_tool("tool1"), motion),),
+    )
