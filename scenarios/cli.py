@@ -1,0 +1,117 @@
+"""The `tracksynth` command line: parse, build, call the library, print a summary.
+
+Errors a user can cause (bad scenario values, unreadable files, refused output folders) end in
+one line naming the cause and exit code 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import registry
+
+EPILOG_MAIN = """examples:
+  tracksynth render --out out/default            # the built-in default scenario
+  tracksynth render my.toml --out out/my --frames 10 --seed 3
+  tracksynth run demo --out out/demo             # render, detect, track, evaluate, report
+  tracksynth list                                # the built-in scenarios
+"""
+
+
+class UserError(Exception):
+    """An error the user can fix; printed as one line, exit code 2."""
+
+
+def _cmd_render(args) -> str:
+    from .render_cmd import render_command
+
+    return render_command(args)
+
+
+def _cmd_list(args) -> str:
+    lines = []
+    for name in registry.BUILTIN:
+        try:
+            summary = registry.load(name).SUMMARY
+        except ModuleNotFoundError:
+            summary = "(not available in this build)"
+        lines.append(f"{name:14s} {summary}")
+    return "\n".join(lines)
+
+
+def _cmd_run(args) -> str:
+    return registry.load(args.scenario).run(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tracksynth",
+                                description="Synthetic optical-tracking camera frames, measured end to end from pixels.",
+                                epilog=EPILOG_MAIN, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    r = sub.add_parser("render", help="render an image set from a scenario",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="example:\n  tracksynth render --out out/default --frames 10\n"
+                              "  tracksynth render out/default/scenario.toml --out out/again  # reproduces it")
+    r.add_argument("scenario", nargs="?", help="scenario TOML (default: the built-in default scenario)")
+    r.add_argument("--out", required=True, help="output folder (must be empty or absent unless --overwrite)")
+    r.add_argument("--frames", type=int, help="number of frames (overrides the scenario)")
+    r.add_argument("--seed", type=int, help="random seed (overrides the scenario)")
+    r.add_argument("--no-noise", action="store_true", help="noise-free images (the deterministic sensor chain)")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing image set in --out")
+    r.add_argument("--gl", choices=("osmesa", "egl"), help="OpenGL backend (default: $PYOPENGL_PLATFORM or osmesa)")
+    r.add_argument("--workers", type=int, default=0, help="render processes (default: one per core)")
+    r.set_defaults(func=_cmd_render)
+
+    lst = sub.add_parser("list", help="list the built-in scenarios", epilog="example:\n  tracksynth list",
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    lst.set_defaults(func=_cmd_list)
+
+    run = sub.add_parser("run", help="run a built-in scenario", epilog="example:\n  tracksynth run demo --out out/demo",
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    runs = run.add_subparsers(dest="scenario", metavar="SCENARIO", required=True)
+    for name in registry.BUILTIN:
+        try:
+            mod = registry.load(name)
+        except ModuleNotFoundError:
+            continue
+        sp = runs.add_parser(name, help=mod.SUMMARY, formatter_class=argparse.RawDescriptionHelpFormatter,
+                             epilog=f"example:\n  tracksynth run {name} --out out/{name}")
+        sp.add_argument("--out", required=True, help="output folder")
+        mod.add_arguments(sp)
+    run.set_defaults(func=_cmd_run)
+
+    for name, module in (("detect", "detect_cmd"), ("track", "track_cmd"), ("evaluate", "evaluate_cmd")):
+        try:
+            mod = __import__(f"tracksynth.scenarios.{module}", fromlist=["add_parser"])
+        except ModuleNotFoundError:
+            continue
+        mod.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tracksynth.scene import ScenarioError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        out = args.func(args)
+    except (UserError, ScenarioError) as exc:
+        print(f"tracksynth {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a full or read-only disk, a vanished file: say which and why
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"tracksynth {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"tracksynth {args.command}: interrupted", file=sys.stderr)
+        return 130
+    if out:
+        print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

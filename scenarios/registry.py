@@ -1,0 +1,24 @@
+"""Built-in scenarios that `tracksynth run NAME` knows.
+
+Each entry names a module of this package that defines:
+
+- ``SUMMARY``: one line for ``tracksynth list``;
+- ``add_arguments(parser)``: its own options (``--out`` is added for every scenario);
+- ``run(args) -> str``: runs it, writes into ``args.out`` and returns a one-screen summary.
+
+Modules are imported only when their scenario is run, so ``tracksynth list`` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+BUILTIN: dict[str, str] = {
+    "timing": "tracksynth.scenarios.timing",
+    "tool-tip-crf": "tracksynth.scenarios.tool_tip_crf",
+    "demo": "tracksynth.scenarios.demo",
+}
+
+
+def load(name: str):
+    return importlib.import_module(BUILTIN[name])
