@@ -92,13 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tracksynth.scene import ScenarioError
+    from tracksynth.scene import TracksynthError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         out = args.func(args)
-    except (UserError, ScenarioError) as exc:
+    except (UserError, TracksynthError) as exc:
         print(f"tracksynth {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full or read-only disk, a vanished file: say which and why

@@ -4,7 +4,7 @@ motion and sensor, as frozen validated dataclasses with a TOML form.
 Units: mm, s, rad. Cameras follow the OpenCV convention; camera 1 is the world frame.
 """
 
-from ._fields import ScenarioError
+from ._fields import ScenarioError, TracksynthError
 from .camera import Camera
 from .motion import MOTIONS, Keyframes, Linear, Pivot, Static
 from .pose import Pose, apply, quat_wxyz
@@ -15,7 +15,7 @@ from .timing import ExposureTiming
 from .tools import BUILTIN_TOOLS, MarkerTool, ToolBody, builtin_tool
 
 __all__ = [
-    "ScenarioError", "Camera", "StereoRig", "preset", "RIG_PRESETS", "ExposureTiming", "Sensor",
+    "ScenarioError", "TracksynthError", "Camera", "StereoRig", "preset", "RIG_PRESETS", "ExposureTiming", "Sensor",
     "MarkerTool", "ToolBody", "BUILTIN_TOOLS", "builtin_tool", "Pose", "apply", "quat_wxyz",
     "Static", "Linear", "Pivot", "Keyframes", "MOTIONS", "RenderSettings", "StereoTiming",
     "ToolInstance", "Stray", "Scenario", "default_scenario", "PROFILES",

@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 
 
-class ScenarioError(ValueError):
+class TracksynthError(ValueError):
+    """Base of the errors a user can cause and fix (bad values, unreadable inputs); the CLI prints
+    them as one line and exits with code 2."""
+
+
+class ScenarioError(TracksynthError):
     """A scenario value is missing, of the wrong type or out of range."""
 
 
