@@ -1,1 +1,16 @@
-"""tracksynth.triangulate"""
+"""tracksynth.triangulate: from matched image points to tool poses.
+
+Undistortion, stereo matching, triangulation, tool identification, rigid registration, pivot
+calibration. Points are in camera-1 coordinates (mm); image coordinates in pixels; ``T_A_B``
+maps frame B into frame A.
+"""
+
+from .triangulation import (METHODS, StereoGeometry, Triangulated, TriangulationError, fundamental_matrix,
+                            projection_matrices, reprojection_error, triangulate, triangulate_rig,
+                            undistort_points)
+
+__all__ = [
+    # triangulation
+    "METHODS", "StereoGeometry", "Triangulated", "TriangulationError", "fundamental_matrix",
+    "projection_matrices", "reprojection_error", "triangulate", "triangulate_rig", "undistort_points",
+]
