@@ -5,11 +5,14 @@ calibration. Points are in camera-1 coordinates (mm); image coordinates in pixel
 maps frame B into frame A.
 """
 
+from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
 from .triangulation import (METHODS, StereoGeometry, Triangulated, TriangulationError, fundamental_matrix,
                             projection_matrices, reprojection_error, triangulate, triangulate_rig,
                             undistort_points)
 
 __all__ = [
+    # matching
+    "METRICS", "MatchingError", "StereoMatches", "epipolar_distance", "match_stereo",
     # triangulation
     "METHODS", "StereoGeometry", "Triangulated", "TriangulationError", "fundamental_matrix",
     "projection_matrices", "reprojection_error", "triangulate", "triangulate_rig", "undistort_points",
