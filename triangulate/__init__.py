@@ -8,12 +8,13 @@ maps frame B into frame A.
 from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
 from .triangulation import (METHODS, StereoGeometry, Triangulated, TriangulationError, fundamental_matrix,
                             projection_matrices, reprojection_error, triangulate, triangulate_rig,
-                            undistort_points)
+                            triangulation_covariance, triangulation_jacobian, undistort_points)
 
 __all__ = [
     # matching
     "METRICS", "MatchingError", "StereoMatches", "epipolar_distance", "match_stereo",
     # triangulation
     "METHODS", "StereoGeometry", "Triangulated", "TriangulationError", "fundamental_matrix",
-    "projection_matrices", "reprojection_error", "triangulate", "triangulate_rig", "undistort_points",
+    "projection_matrices", "reprojection_error", "triangulate", "triangulate_rig",
+    "triangulation_covariance", "triangulation_jacobian", "undistort_points",
 ]

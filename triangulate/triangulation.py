@@ -236,3 +236,117 @@ def triangulate_rig(rig: StereoRig, uv1_px, uv2_px, method: str = "dlt") -> Tria
     For many frames build a :class:`StereoGeometry` once instead.
     """
     return StereoGeometry.from_rig(rig).triangulate(uv1_px, uv2_px, method)
+
+
+def _distortion_jacobian(camera: Camera, uv_ideal: np.ndarray) -> np.ndarray:
+    """d(detected pixel) / d(ideal pixel), (..., 2, 2), at ideal pixel coordinates."""
+    x = (uv_ideal[..., 0] - camera.cx_px) / camera.fx_px
+    y = (uv_ideal[..., 1] - camera.cy_px) / camera.fy_px
+    k1, k2, p1, p2, k3 = camera.D
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dr = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)           # d radial / d r2
+    j = np.empty(uv_ideal.shape[:-1] + (2, 2))
+    j[..., 0, 0] = radial + 2.0 * x * x * dr + 2.0 * p1 * y + 6.0 * p2 * x
+    j[..., 0, 1] = 2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y
+    j[..., 1, 0] = 2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y
+    j[..., 1, 1] = radial + 2.0 * y * y * dr + 6.0 * p1 * y + 2.0 * p2 * x
+    # Chain rule through the normalisation: scale rows by f and columns by 1/f.
+    f = np.array([camera.fx_px, camera.fy_px])
+    return j * f[:, None] / f[None, :]
+
+
+def _projection_jacobian(camera: Camera, R: np.ndarray, t: np.ndarray, X: np.ndarray):
+    """Ideal pixel Jacobian d(u, v)/dX (N, 2, 3) of ``K (R X + t)`` and the depth (N,)."""
+    Xc = X @ R.T + t
+    z = Xc[:, 2]
+    jn = np.zeros((len(X), 2, 3))
+    jn[:, 0, 0] = 1.0 / z
+    jn[:, 1, 1] = 1.0 / z
+    jn[:, 0, 2] = -Xc[:, 0] / z ** 2
+    jn[:, 1, 2] = -Xc[:, 1] / z ** 2
+    jn *= np.array([camera.fx_px, camera.fy_px])[None, :, None]
+    return jn @ R, z
+
+
+def triangulation_jacobian(rig: StereoRig, uv1_px, uv2_px, method: str = "optimal",
+                           points_mm=None) -> np.ndarray:
+    """First-order sensitivity of the triangulated points to the detected pixel coordinates.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    uv1_px, uv2_px : (N, 2) array
+        Detected (distorted) pixel coordinates of matched points.
+    method : {"dlt", "optimal"}
+        The estimator to linearise. ``"optimal"`` is the least-squares fit of the ideal pixel
+        coordinates, ``(J^T J)^-1 J^T``; ``"dlt"`` minimises the algebraic error, which to first
+        order weighs each camera's pixel error by its depth squared, ``(J^T W J)^-1 J^T W``.
+    points_mm : (N, 3) array, optional
+        Where to linearise; by default the points triangulated from ``uv1_px``, ``uv2_px``.
+
+    Returns
+    -------
+    (N, 3, 4) float64
+        ``dX / d(u1, v1, u2, v2)`` in mm/px, X in camera-1 coordinates.
+    """
+    if method not in METHODS:
+        raise TriangulationError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
+    geo = StereoGeometry.from_rig(rig)
+    a, b = _points2("uv1_px", uv1_px), _points2("uv2_px", uv2_px)
+    a, b = geo.undistort(0, a), geo.undistort(1, b)
+    X = triangulate(geo.P1, geo.P2, a, b, method, F=geo.F) if points_mm is None else np.asarray(points_mm, float)
+    J1, z1 = _projection_jacobian(rig.camera1, np.eye(3), np.zeros(3), X)
+    J2, z2 = _projection_jacobian(rig.camera2, rig.R, rig.T, X)
+    J = np.concatenate([J1, J2], axis=1)                                   # (N, 4, 3)
+    w = np.ones((len(X), 4)) if method == "optimal" else np.repeat(np.stack([z1, z2], 1) ** 2, 2, axis=1)
+    w = w / w.max(axis=1, keepdims=True)
+    JtW = np.swapaxes(J, 1, 2) * w[:, None, :]                              # (N, 3, 4)
+    G = np.linalg.solve(JtW @ J, JtW)                                       # d X / d ideal pixels
+    A = np.zeros((len(X), 4, 4))                                            # d ideal / d detected
+    A[:, :2, :2] = np.linalg.inv(_distortion_jacobian(rig.camera1, a))
+    A[:, 2:, 2:] = np.linalg.inv(_distortion_jacobian(rig.camera2, b))
+    return G @ A
+
+
+def triangulation_covariance(rig: StereoRig, uv1_px, uv2_px, cov_uv1, cov_uv2, method: str = "optimal") -> np.ndarray:
+    """Covariance of triangulated points from the covariance of the detected centroids, to first
+    order.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    uv1_px, uv2_px : (N, 2) array
+        Detected (distorted) pixel coordinates of matched points.
+    cov_uv1, cov_uv2 : (N, 2, 2) or (2, 2) array
+        Centroid covariance in camera 1 and camera 2, px^2 (independent between the cameras).
+    method : {"dlt", "optimal"}
+        The triangulation whose error is predicted (see :func:`triangulation_jacobian`).
+
+    Returns
+    -------
+    (N, 3, 3) float64
+        Covariance of the camera-1 coordinates, mm^2.
+
+    Examples
+    --------
+    >>> from tracksynth.scene import preset
+    >>> rig = preset("vega")
+    >>> X = np.array([[250.0, 0.0, 1650.0]])
+    >>> uv1, uv2 = rig.camera1.project(X), rig.camera2.project(X @ rig.R.T + rig.T)
+    >>> C = triangulation_covariance(rig, uv1, uv2, 0.01 * np.eye(2), 0.01 * np.eye(2))
+    >>> bool(C[0, 2, 2] > 10 * C[0, 0, 0])   # depth is the weak direction
+    True
+    """
+    M = triangulation_jacobian(rig, uv1_px, uv2_px, method)
+    n = M.shape[0]
+    S = np.zeros((n, 4, 4))
+    for sl, name, cov in ((slice(0, 2), "cov_uv1", cov_uv1), (slice(2, 4), "cov_uv2", cov_uv2)):
+        c = np.asarray(cov, dtype=np.float64)
+        if c.shape not in ((2, 2), (n, 2, 2)):
+            raise TriangulationError(f"{name} must be (2, 2) or ({n}, 2, 2) px^2, got shape {c.shape}")
+        if not np.all(np.isfinite(c)):
+            raise TriangulationError(f"{name} must be finite")
+        S[:, sl, sl] = c
+    C = M @ S @ np.swapaxes(M, 1, 2)
+    return 0.5 * (C + np.swapaxes(C, 1, 2))
