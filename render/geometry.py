@@ -1,0 +1,190 @@
+"""Exact-silhouette sphere caps and the bookkeeping of supersampled tiles.
+
+A marker is drawn as the cap of its sphere that the camera sees: an apex ring structure whose
+outer ring is the circle where the cone of sight lines touches the sphere. Projecting that ring
+through the camera model (distortion included) puts the outer vertices exactly on the sphere's
+silhouette, so rasterising the cap fills the true silhouette up to the chords between rim
+vertices, which are chosen short enough (``rim_vertices``) for the chord error to stay far below
+the target accuracy. Inner rings carry the true depth (for occlusion) and the radiance profile.
+
+Batched over leading axes: centres ``(..., 3)`` in the camera frame (mm, OpenCV).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+#: largest allowed chord sagitta of the rim polygon, in pixels. For a disc of radius a the
+#: polygon of n vertices loses a fraction (2 pi / n)^2 / 6 of its area, uniformly around the rim,
+#: so it changes the silhouette's size, not its centre.
+RIM_SAGITTA_PX = 0.002
+
+
+def rim_vertices(radius_px: float) -> int:
+    """Rim vertex count keeping the sagitta a (1 - cos(pi/n)) below ``RIM_SAGITTA_PX``."""
+    n = math.pi * math.sqrt(max(radius_px, 0.1) / (2.0 * RIM_SAGITTA_PX))
+    return int(min(4096, max(32, 16 * math.ceil(n / 16))))
+
+
+@lru_cache(maxsize=64)
+def cap_template(n_rim: int, n_rings: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Polar fraction (V,), azimuth (V,) and faces (F, 3) of a cap: vertex 0 is the apex (the
+    point nearest the camera), then ``n_rings`` rings of ``n_rim`` vertices, the last the rim."""
+    k = np.repeat(np.arange(1, n_rings + 1), n_rim)
+    frac = np.concatenate([[0.0], k / n_rings])
+    psi = np.concatenate([[0.0], np.tile(2.0 * np.pi * np.arange(n_rim) / n_rim, n_rings)])
+    i = np.arange(n_rim)
+    j = (i + 1) % n_rim
+    faces = [np.stack([np.zeros(n_rim, int), 1 + i, 1 + j], axis=1)]
+    for ring in range(n_rings - 1):
+        a, b = 1 + ring * n_rim, 1 + (ring + 1) * n_rim
+        faces.append(np.stack([a + i, b + i, b + j], axis=1))
+        faces.append(np.stack([a + i, b + j, a + j], axis=1))
+    return frac, psi, np.concatenate(faces).astype(np.uint32)
+
+
+def sphere_caps(centres: np.ndarray, radius: np.ndarray, n_rim: int, n_rings: int,
+                profile_exponent: float | None = None):
+    """Visible caps of spheres seen from the camera origin.
+
+    Parameters
+    ----------
+    centres : (..., 3)
+        Sphere centres in the camera frame, mm; each must satisfy |centre| > radius.
+    radius : (...,) or scalar
+        Sphere radii, mm.
+    n_rim, n_rings : int
+        Cap resolution (see ``cap_template``).
+    profile_exponent : float or None
+        None: flat radiance 1. Otherwise radiance cos(theta) ** exponent, theta the angle
+        between the surface normal and the line of sight (0 on the rim).
+
+    Returns
+    -------
+    vertices : (..., V, 3)
+        Cap vertices in the camera frame; the last ``n_rim`` lie on the tangent circle.
+    radiance : (..., V)
+    faces : (F, 3)
+    """
+    C = np.asarray(centres, dtype=float)
+    r = np.broadcast_to(np.asarray(radius, dtype=float), C.shape[:-1])
+    frac, psi, faces = cap_template(n_rim, n_rings)
+    D = np.linalg.norm(C, axis=-1)
+    c_hat = C / D[..., None]
+    # any unit vector not parallel to c_hat, then an orthonormal pair spanning the tangent plane
+    helper = np.where(np.abs(c_hat[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    e1 = np.cross(c_hat, helper)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    e2 = np.cross(c_hat, e1)
+    phi_max = np.arccos(np.clip(r / D, -1.0, 1.0))  # rim: normal perpendicular to the sight line
+    phi = frac * phi_max[..., None]  # (..., V)
+    sin_phi, cos_phi = np.sin(phi), np.cos(phi)
+    radial = (np.cos(psi)[:, None] * e1[..., None, :] + np.sin(psi)[:, None] * e2[..., None, :])
+    normal = -cos_phi[..., None] * c_hat[..., None, :] + sin_phi[..., None] * radial
+    vertices = C[..., None, :] + r[..., None, None] * normal
+    if profile_exponent is None:
+        radiance = np.ones(vertices.shape[:-1])
+    else:
+        sight = -vertices / np.linalg.norm(vertices, axis=-1, keepdims=True)
+        cos_t = np.clip(np.sum(normal * sight, axis=-1), 0.0, 1.0)
+        cos_t[..., -n_rim:] = 0.0  # exactly tangent on the rim
+        radiance = cos_t ** profile_exponent if profile_exponent > 0 else np.ones_like(cos_t)
+    return vertices, radiance, faces
+
+
+def silhouette_polygon(camera, centre: np.ndarray, radius: float, n: int = 8192) -> np.ndarray:
+    """(n, 2) pixel polygon of a sphere's silhouette (tangent circle through the full camera
+    model, distortion included): the ground truth the renderer is tested against."""
+    v, _, _ = sphere_caps(np.asarray(centre, float), radius, n, 1)
+    return camera.project(v[-n:])
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    """Unsigned area of a simple polygon (n, 2)."""
+    x, y = poly[:, 0], poly[:, 1]
+    return abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))) / 2.0
+
+
+def polygon_centroid(poly: np.ndarray) -> tuple[np.ndarray, float]:
+    """Area centroid (2,) and area of a simple polygon (n, 2) (shoelace formula)."""
+    x, y = poly[:, 0], poly[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = cross.sum() / 2.0
+    cx = ((x + xn) * cross).sum() / (6.0 * area)
+    cy = ((y + yn) * cross).sum() / (6.0 * area)
+    return np.array([cx, cy]), abs(area)
+
+
+def pass_offsets(n: int, supersampling: int) -> np.ndarray:
+    """(n, 2) sub-pixel offsets of the sample grid, one per pass, inside one supersample cell.
+
+    A rank-1 lattice: x is stratified as (j + 1/2)/n and y as (g j mod n + 1/2)/n with g the
+    integer nearest n/phi coprime to n, so n passes of an s x s grid give n s^2 distinct,
+    evenly spread samples per pixel whose mean position is exactly the pixel centre (a biased
+    mean would shift every centroid). One pass has offset 0, the plain grid.
+    """
+    j = np.arange(n)
+    g = max(1, round(n / 1.6180339887498949))
+    while math.gcd(g, n) != 1:
+        g += 1
+    x = (j + 0.5) / n
+    y = (np.mod(g * j, n) + 0.5) / n
+    return (np.stack([x, y], axis=1) - 0.5) / supersampling
+
+
+def merge_boxes(boxes: np.ndarray) -> list[np.ndarray]:
+    """Group boxes (N, 4: u0, v0, u1, v1 inclusive pixel indices) that overlap, transitively.
+    Returns a list of index arrays, one per group."""
+    n = len(boxes)
+    parent = np.arange(n)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if n > 1:
+        b = boxes
+        ov = ((b[:, None, 0] <= b[None, :, 2]) & (b[None, :, 0] <= b[:, None, 2])
+              & (b[:, None, 1] <= b[None, :, 3]) & (b[None, :, 1] <= b[:, None, 3]))
+        for i, j in zip(*np.nonzero(np.triu(ov, 1))):
+            ri, rj = find(i), find(j)
+            if ri != rj:
+                parent[rj] = ri
+    roots = np.array([find(i) for i in range(n)])
+    return [np.nonzero(roots == r)[0] for r in np.unique(roots)]
+
+
+def clip_halfplane(poly: np.ndarray, axis: int, value: float) -> np.ndarray:
+    """The part of a convex or simple polygon (n, 2) with coordinate ``axis`` <= ``value``
+    (one Sutherland-Hodgman step; the result of clipping a convex polygon is convex)."""
+    if len(poly) == 0:
+        return poly
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ina, inb = a[:, axis] <= value, b[:, axis] <= value
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (value - a[:, axis]) / (b[:, axis] - a[:, axis])
+    crossing = a + t[:, None] * (b - a)
+    # each edge a->b contributes a (if inside) and then its crossing point (if it crosses)
+    pieces = np.stack([a, crossing], axis=1)
+    return pieces[np.stack([ina, ina != inb], axis=1)]
+
+
+def pixel_coverage(poly: np.ndarray, u0: int, v0: int, u1: int, v1: int) -> np.ndarray:
+    """Exact area of a convex polygon (pixels) inside each pixel of the inclusive box
+    [u0, u1] x [v0, v1], as a (v1 - v0 + 1, u1 - u0 + 1) array: the image a perfect box filter
+    makes of a uniformly bright silhouette. Reference for tests; loops over grid lines."""
+    xs = np.arange(u0, u1 + 2) - 0.5
+    ys = np.arange(v0, v1 + 2) - 0.5
+    Q = np.zeros((len(ys), len(xs)))
+    for i, y in enumerate(ys):
+        below = clip_halfplane(poly, 1, y)
+        for j, x in enumerate(xs):
+            part = clip_halfplane(below, 0, x) if len(below) > 2 else below
+            Q[i, j] = polygon_area(part) if len(part) > 2 else 0.0
+    return Q[1:, 1:] - Q[:-1, 1:] - Q[1:, :-1] + Q[:-1, :-1]

@@ -1,0 +1,140 @@
+"""OpenGL context and the pyrender renderer tracksynth drives.
+
+The backend is OSMesa by default; ``egl`` is selectable (``--gl egl``, or ``TRACKSYNTH_GL=egl``,
+or ``PYOPENGL_PLATFORM=egl``). PyOpenGL reads ``PYOPENGL_PLATFORM`` once, at its first import,
+so the choice must be made before anything imports OpenGL; ``select_backend`` does that and
+refuses a change afterwards.
+
+pyrender's own off-screen path draws into a 4x multisampled RGBA8 buffer and reads back RGB and
+depth for the whole viewport. tracksynth needs point samples (its supersampling is an exact box
+filter, not MSAA), more than 8 bits of radiance, and only the used part of the atlas, so
+``_AtlasRenderer`` keeps pyrender's scene handling and shaders but gives it a single-sample
+32-bit float colour buffer and a read-back of one channel over a sub-rectangle.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+from tracksynth.scene import TracksynthError
+
+BACKENDS = ("osmesa", "egl")
+_INSTALL_HINT = {
+    "osmesa": "install OSMesa (Debian: apt-get install libosmesa6) or use --gl egl",
+    "egl": "install Mesa's EGL (Debian: apt-get install libegl1 libegl-mesa0) or use --gl osmesa",
+}
+
+
+class GLError(TracksynthError):
+    """No OpenGL context could be created."""
+
+
+def select_backend(name: str | None = None) -> str:
+    """Fix the OpenGL platform for this process and return it."""
+    name = name or os.environ.get("TRACKSYNTH_GL") or os.environ.get("PYOPENGL_PLATFORM") or "osmesa"
+    if name not in BACKENDS:
+        raise GLError(f"OpenGL backend must be one of {', '.join(BACKENDS)}, got {name!r}")
+    current = os.environ.get("PYOPENGL_PLATFORM")
+    if "OpenGL" in sys.modules and current and current != name:
+        raise GLError(f"OpenGL was already loaded with backend {current!r} in this process; "
+                      f"cannot switch to {name!r}")
+    os.environ["PYOPENGL_PLATFORM"] = name
+    return name
+
+
+def _renderer_class():
+    from OpenGL import GL
+    from pyrender.renderer import Renderer
+
+    class _AtlasRenderer(Renderer):
+        """pyrender's Renderer with a single-sample R32F colour buffer and a partial read-back."""
+
+        read_rect = (0, 0, 1, 1)  # x, y (from the top), width, height
+
+        def _configure_main_framebuffer(self):
+            dims = (self.viewport_width, self.viewport_height)
+            if self._main_fb is not None and dims != self._main_fb_dims:
+                self._delete_main_framebuffer()
+            if self._main_fb is None:
+                self._main_cb, self._main_db = GL.glGenRenderbuffers(2)
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb)
+                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_R32F, *dims)
+                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db)
+                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, *dims)
+                self._main_fb = GL.glGenFramebuffers(1)
+                GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0,
+                                             GL.GL_RENDERBUFFER, self._main_cb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT,
+                                             GL.GL_RENDERBUFFER, self._main_db)
+                status = GL.glCheckFramebufferStatus(GL.GL_DRAW_FRAMEBUFFER)
+                if status != GL.GL_FRAMEBUFFER_COMPLETE:
+                    raise GLError(f"the OpenGL driver cannot render to a float colour buffer (status {status})")
+                # pyrender draws into "_ms" and resolves it into the main buffer: point both at one
+                # single-sample buffer so nothing is multisampled and the blit is never needed.
+                self._main_fb_ms, self._main_cb_ms, self._main_db_ms = self._main_fb, self._main_cb, self._main_db
+                self._main_fb_dims = dims
+
+        def _delete_main_framebuffer(self):
+            if self._main_fb is not None:
+                GL.glDeleteFramebuffers(1, [self._main_fb])
+                GL.glDeleteRenderbuffers(2, [self._main_cb, self._main_db])
+            self._main_fb = self._main_cb = self._main_db = None
+            self._main_fb_ms = self._main_cb_ms = self._main_db_ms = None
+            self._main_fb_dims = (None, None)
+
+        def _read_main_framebuffer(self, scene, flags):
+            x, y, w, h = self.read_rect
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+            GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+            buf = GL.glReadPixels(x, self.viewport_height - y - h, w, h, GL.GL_RED, GL.GL_FLOAT)
+            im = np.frombuffer(buf, dtype=np.float32).reshape(h, w)
+            return im[::-1], None
+
+    return _AtlasRenderer
+
+
+class GLContext:
+    """An off-screen OpenGL context of a fixed size with tracksynth's renderer, reused for every
+    frame of a process (creating one costs far more than a frame)."""
+
+    def __init__(self, width: int, height: int, backend: str | None = None):
+        self.backend = select_backend(backend)
+        self.width, self.height = int(width), int(height)
+        try:
+            import pyrender
+
+            self._offscreen = pyrender.OffscreenRenderer(self.width, self.height)
+            self._offscreen._renderer.delete()
+            self._offscreen._renderer = _renderer_class()(self.width, self.height)
+        except GLError:
+            raise
+        except Exception as exc:  # the platform libraries raise many kinds of errors
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise GLError(f"cannot start OpenGL with backend {self.backend!r} ({first}); "
+                          f"{_INSTALL_HINT[self.backend]}") from exc
+
+    def render(self, scene, read_rect: tuple[int, int, int, int]) -> np.ndarray:
+        """Render ``scene`` and return the float32 red channel of ``read_rect`` (x, y from the
+        top, width, height), rows top to bottom."""
+        from pyrender.constants import RenderFlags
+
+        off = self._offscreen
+        r = off._renderer
+        r.read_rect = tuple(int(v) for v in read_rect)
+        # OFFSCREEN always: pyrender would draw OSMesa frames into the 8-bit window buffer
+        # (its OSMesa platform reports no framebuffer objects, though Mesa has them).
+        flags = RenderFlags.FLAT | RenderFlags.SKIP_CULL_FACES | RenderFlags.OFFSCREEN
+        off._platform.make_current()
+        try:
+            return r.render(scene, flags)[0]
+        finally:
+            off._platform.make_uncurrent()
+
+    def close(self):
+        if getattr(self, "_offscreen", None) is not None:
+            self._offscreen.delete()
+            self._offscreen = None

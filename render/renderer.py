@@ -1,0 +1,258 @@
+"""Scene -> pixels: the exposure-integrated, supersampled infrared image of each camera.
+
+For every camera and frame the renderer picks instants over *that camera's* exposure window
+(midpoint rule; their number follows the motion in pixels, see ``RenderSettings``), places every
+marker sphere at each instant, and draws each group of nearby markers once per instant into a
+small tile of a supersampled atlas, with the instant's own sub-pixel grid offset. One OpenGL draw
+fills the whole atlas; the mean of each tile's supersamples (an exact box filter over the pixel)
+averaged over the instants is the marker coverage of those pixels, which the sensor model turns
+into electrons and digital numbers. Only regions of interest around markers are ever rasterised.
+
+The image is in OpenCV pixel convention; all projection (distortion included) is done here in
+numpy with the camera model, and OpenGL only fills triangles (see ``glcamera``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracksynth.scene import Camera, Pose, Scenario
+from tracksynth.scene.pose import apply
+
+from . import geometry
+from .glcamera import atlas_projection, pixels_to_atlas
+
+ZNEAR_MM = 1.0
+ZFAR_MM = 1e6
+ATLAS_PX = 2048
+
+
+@dataclass(frozen=True)
+class Spheres:
+    """Spheres to draw in one camera over one exposure.
+
+    centres : (n_instants, K, 3) camera frame, mm; radius : (K,) mm; brightness : (K,) relative.
+    """
+
+    centres: np.ndarray
+    radius: np.ndarray
+    brightness: np.ndarray
+
+
+@dataclass(frozen=True)
+class Bodies:
+    """Occluders: per body, vertices (n_instants, V, 3) in the camera frame and faces (F, 3)."""
+
+    items: tuple = ()
+
+
+def instants(t_start_s: float, exposure_s: float, n: int) -> np.ndarray:
+    """Midpoint-rule instants over an exposure window."""
+    return t_start_s + (np.arange(n) + 0.5) / n * exposure_s
+
+
+class Renderer:
+    """Turns scenes into marker-coverage images. One per process: it owns an OpenGL context.
+
+    Parameters
+    ----------
+    backend : "osmesa", "egl" or None (``TRACKSYNTH_GL`` / ``PYOPENGL_PLATFORM`` / osmesa)
+    """
+
+    def __init__(self, backend: str | None = None, atlas_px: int = ATLAS_PX):
+        self.backend = backend
+        self.atlas_px = atlas_px
+        self._ctx = None
+        self._scene = None
+        self._node = None
+
+    # --- OpenGL -------------------------------------------------------------------------------
+    def _context(self):
+        if self._ctx is None:
+            from .gl import GLContext, select_backend
+
+            select_backend(self.backend)  # before pyrender imports OpenGL
+            import pyrender
+
+            self._ctx = GLContext(self.atlas_px, self.atlas_px, self.backend)
+
+            class _AtlasCamera(pyrender.camera.Camera):
+                def get_projection_matrix(cam, width=None, height=None):
+                    return atlas_projection(self.atlas_px, self.atlas_px, ZNEAR_MM, ZFAR_MM)
+
+            self._scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 0.0), ambient_light=(0.0, 0.0, 0.0))
+            self._scene.add(_AtlasCamera(znear=ZNEAR_MM, zfar=ZFAR_MM), pose=np.eye(4))
+            self._material = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1.0, 1.0, 1.0, 1.0),
+                                                                doubleSided=True)
+        return self._ctx
+
+    def close(self):
+        if self._ctx is not None:
+            self._ctx.close()
+            self._ctx = None
+
+    def _draw(self, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray, height: int) -> np.ndarray:
+        ctx = self._context()  # first: it fixes the OpenGL platform before pyrender loads
+        import pyrender
+
+        if self._node is not None:
+            self._scene.remove_node(self._node)
+        colours = np.empty((len(positions), 4), np.float32)
+        colours[:, :3] = radiance[:, None]
+        colours[:, 3] = 1.0
+        prim = pyrender.Primitive(positions=positions.astype(np.float32), indices=faces, color_0=colours,
+                                  material=self._material, mode=pyrender.constants.GLTF.TRIANGLES)
+        self._node = self._scene.add(pyrender.Mesh([prim]))
+        return ctx.render(self._scene, (0, 0, self.atlas_px, height))
+
+    # --- coverage -------------------------------------------------------------------------------
+    def coverage(self, camera: Camera, spheres: Spheres, bodies: Bodies = Bodies(), *,
+                 supersampling: int = 4, profile_exponent: float | None = None,
+                 margin_px: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Exposure-averaged coverage image (H, W) float32 of the spheres, and a (K,) bool array
+        of which spheres were drawn at all (in front of the camera and near the image).
+
+        Every instant i of ``spheres.centres`` is drawn with sub-pixel grid offset
+        ``geometry.pass_offsets(n)[i]``; the image is the mean over instants.
+        """
+        H, W = camera.height_px, camera.width_px
+        image = np.zeros((H, W), np.float32)
+        C = np.asarray(spheres.centres, float)
+        n, K = C.shape[:2]
+        r = np.asarray(spheres.radius, float)
+        if K == 0:
+            return image, np.zeros(0, bool)
+        # Drawable: wholly in front of the near plane at every instant, centre not far off-image.
+        z_ok = np.all(C[..., 2] - r > ZNEAR_MM, axis=0)
+        centre_uv = camera.project(C)
+        sight_mm = np.sqrt(np.maximum(np.sum(C * C, axis=-1) - r * r, 1e-9)).min(axis=0)
+        radius_px = np.where(z_ok, max(camera.fx_px, camera.fy_px) * r / sight_mm, 0.0)
+        reach = radius_px + 2.0 + margin_px
+        near_image = np.all(np.isfinite(centre_uv), axis=(0, 2)) & \
+            np.all((centre_uv[..., 0] > -reach) & (centre_uv[..., 0] < W - 1 + reach)
+                   & (centre_uv[..., 1] > -reach) & (centre_uv[..., 1] < H - 1 + reach), axis=0)
+        drawn = z_ok & near_image
+        idx = np.nonzero(drawn)[0]
+        if idx.size == 0:
+            return image, drawn
+        n_rim = geometry.rim_vertices(float(radius_px[idx].max()))
+        n_rings = 2 if profile_exponent is None else 8
+        verts, rad, faces = geometry.sphere_caps(C[:, idx], r[idx], n_rim, n_rings, profile_exponent)
+        rad = rad * np.asarray(spheres.brightness, float)[idx][None, :, None]
+        uv = camera.project(verts)  # (n, k, V, 2)
+        lo = np.floor(uv.min(axis=(0, 2)) + 0.5).astype(int) - margin_px
+        hi = np.floor(uv.max(axis=(0, 2)) + 0.5).astype(int) + margin_px
+        boxes = np.concatenate([lo, hi], axis=1)
+        groups = geometry.merge_boxes(boxes)
+        offsets = geometry.pass_offsets(n, supersampling)
+        s = supersampling
+
+        # Lay out tiles (group, instant) on shelves of the atlas; draw a page when it is full.
+        tiles, pos_parts, rad_parts, face_parts = [], [], [], []
+        x = y = shelf_h = 0
+        n_verts = 0
+
+        def flush():
+            nonlocal tiles, pos_parts, rad_parts, face_parts, n_verts
+            if not tiles:
+                return
+            page_h = max(t[1] + t[3] for t in tiles)
+            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
+                               np.concatenate(face_parts), page_h)
+            for ax, ay, tw, th, (u0, v0), gi in tiles:
+                blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
+                _paste(image, blk / n, u0, v0)
+            tiles, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
+
+        for gi, members in enumerate(groups):
+            u0, v0 = boxes[members, 0].min(), boxes[members, 1].min()
+            u1, v1 = boxes[members, 2].max(), boxes[members, 3].max()
+            if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
+                continue
+            tw, th = (u1 - u0 + 1) * s, (v1 - v0 + 1) * s
+            if tw > self.atlas_px or th > self.atlas_px:
+                raise ValueError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px}px atlas "
+                                 f"holds at supersampling {s}; lower render.supersampling")
+            body_tris = _body_triangles(camera, bodies, (u0, v0, u1, v1))
+            for i in range(n):
+                if x + tw > self.atlas_px:
+                    x, y, shelf_h = 0, y + shelf_h, 0
+                if y + th > self.atlas_px:
+                    flush()
+                    x = y = shelf_h = 0
+                origin = np.array([u0, v0], float)
+                at = pixels_to_atlas(uv[i, members], origin, np.array([x, y], float), s, offsets[i])
+                z = verts[i, members, :, 2]
+                pos = np.concatenate([at, -z[..., None]], axis=-1).reshape(-1, 3)
+                V = uv.shape[2]
+                f = (faces[None] + (np.arange(len(members)) * V)[:, None, None]).reshape(-1, 3)
+                pos_parts.append(pos)
+                rad_parts.append(rad[i, members].reshape(-1))
+                face_parts.append(f + n_verts)
+                n_verts += len(pos)
+                for bpos, bfaces in body_tris[i] if body_tris else ():
+                    at_b = pixels_to_atlas(bpos[:, :2], origin, np.array([x, y], float), s, offsets[i])
+                    bp, bf = _clip_to_box(np.concatenate([at_b, -bpos[:, 2:3]], axis=1), bfaces,
+                                          (x, y, x + tw, y + th))
+                    if len(bf):
+                        pos_parts.append(bp)
+                        rad_parts.append(np.zeros(len(bp)))
+                        face_parts.append(bf + n_verts)
+                        n_verts += len(bp)
+                tiles.append((x, y, tw, th, (u0, v0), gi))
+                x += tw
+                shelf_h = max(shelf_h, th)
+        flush()
+        return image, drawn
+
+
+def _paste(image: np.ndarray, blk: np.ndarray, u0: int, v0: int):
+    H, W = image.shape
+    h, w = blk.shape
+    a0, b0 = max(0, -v0), max(0, -u0)
+    a1, b1 = min(h, H - v0), min(w, W - u0)
+    if a1 > a0 and b1 > b0:
+        image[v0 + a0:v0 + a1, u0 + b0:u0 + b1] += blk[a0:a1, b0:b1]
+
+
+def _body_triangles(camera: Camera, bodies: Bodies, box):
+    """Per instant, the (projected vertices (V, 3: u, v, z), faces) of body triangles wholly in
+    front of the camera whose projection may touch ``box``; None without bodies."""
+    if not bodies.items:
+        return None
+    u0, v0, u1, v1 = box
+    n = bodies.items[0][0].shape[0]
+    out = [[] for _ in range(n)]
+    for verts, faces in bodies.items:
+        for i in range(n):
+            v = verts[i]
+            front = v[:, 2] > ZNEAR_MM
+            uv = camera.project(np.where(front[:, None], v, np.nan))
+            fv = faces[np.all(front[faces], axis=1)]
+            if not len(fv):
+                continue
+            tri = uv[fv]  # (F, 3, 2)
+            keep = ((tri[..., 0].max(1) >= u0 - 1) & (tri[..., 0].min(1) <= u1 + 1)
+                    & (tri[..., 1].max(1) >= v0 - 1) & (tri[..., 1].min(1) <= v1 + 1))
+            fv = fv[keep]
+            if len(fv):
+                out[i].append((np.concatenate([uv, v[:, 2:3]], axis=1), fv))
+    return out
+
+
+def _clip_to_box(vertices: np.ndarray, faces: np.ndarray, box) -> tuple[np.ndarray, np.ndarray]:
+    """Clip triangles (atlas x, y, eye z) to an atlas rectangle so that occluders drawn for one
+    tile cannot spill onto another."""
+    from trimesh.intersections import slice_faces_plane
+
+    x0, y0, x1, y1 = box
+    v, f = vertices, faces
+    for normal, origin in (((1, 0, 0), (x0, 0, 0)), ((-1, 0, 0), (x1, 0, 0)),
+                           ((0, 1, 0), (0, y0, 0)), ((0, -1, 0), (0, y1, 0))):
+        if not len(f):
+            break
+        v, f = slice_faces_plane(v, f, np.array(normal, float), np.array(origin, float))[:2]
+    return np.asarray(v, float), np.asarray(f, np.uint32)
