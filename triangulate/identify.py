@@ -1,0 +1,390 @@
+"""Tool identification: which triangulated points are which markers of which tool, from the
+distances between markers.
+
+Convention: points in camera-1 coordinates, tool markers in the tool frame, both in mm. A
+*correspondence* maps marker ``k`` of a tool to point ``index[k]`` (-1 where the marker was not
+found).
+
+A correspondence is valid when every pair of its markers is as far apart as the matching pair of
+points, within ``tolerance_mm``, and, for a tool that is not flat, when it does not turn the tool
+inside out (the signed volume of a spanning marker quadruple keeps its sign: distances alone
+cannot tell a tool from its mirror image). The search is an interpretation tree that keeps the
+correspondences with the most markers (at least ``min_markers``, 3 by default), so extra, phantom
+and stray points and missing markers are handled; points that share a detection (the rival
+pairings of an ambiguous stereo match) are never used together.
+
+Symmetric tools (a marker permutation that a rotation realises, such as the built-in rectangle
+``tool1``, 2-fold, and square ``tool2``, 4-fold) have several equally valid correspondences on
+the same points. Given the tool's pose in the previous frame, the one whose markers lie nearest
+to where the previous pose puts them is taken (status ``SYMMETRIC``); this holds while the tool
+turns by less than half its symmetry angle between frames. Without a previous pose the choice is
+arbitrary and flagged ``AMBIGUOUS``. :class:`ToolCatalog` warns about symmetric tools and about
+pairs of tools that distances cannot tell apart (identical, or mirror twins) when it is built.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import itertools
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tracksynth.scene import MarkerTool, TracksynthError
+
+
+class IdentifyError(TracksynthError):
+    """Bad identification parameters or tool definitions."""
+
+
+class ToolDefinitionWarning(UserWarning):
+    """A tool definition that identification cannot resolve uniquely: a symmetric tool, or two
+    tools with the same inter-marker distances."""
+
+
+class ToolStatus(enum.IntFlag):
+    """Per-tool, per-frame status bits (0 = tracked, all markers, unique)."""
+
+    OK = 0
+    #: fewer than ``min_markers`` markers identified: no pose.
+    NOT_FOUND = 1
+    #: identified with some markers missing (at least ``min_markers`` left).
+    PARTIAL = 2
+    #: several equivalent correspondences (a symmetric tool); chosen by continuity with the
+    #: previous pose.
+    SYMMETRIC = 4
+    #: several equivalent correspondences or point sets and nothing to choose by: the pose may
+    #: be a symmetric twin of the true one.
+    AMBIGUOUS = 8
+    #: registration did not converge or gave a fiducial registration error above the limit.
+    REGISTRATION = 16
+
+
+def _distances(p: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+
+
+@dataclass(frozen=True)
+class _ToolModel:
+    tool: MarkerTool
+    D: np.ndarray                 # (N, N) inter-marker distances
+    quads: tuple                  # marker quadruples (a, b, c, d) that span a volume, biggest first
+    quad_sign: np.ndarray         # their signed-volume signs in the tool frame
+
+
+def _signed_volume(p: np.ndarray, q) -> np.ndarray:
+    a, b, c, d = (p[..., i, :] for i in q)
+    return np.einsum("...i,...i->...", np.cross(b - a, c - a), d - a)
+
+
+def _model(tool: MarkerTool, tolerance_mm: float) -> _ToolModel:
+    m = tool.markers
+    D = _distances(m)
+    scale = D.max()
+    quads, signs = [], []
+    for q in itertools.combinations(range(len(m)), 4):
+        v = _signed_volume(m, q)
+        # The volume moves by about 3 tol L^2 when each point moves by tol: anything smaller is
+        # flat as far as identification can see.
+        if abs(v) > 6.0 * tolerance_mm * scale ** 2:
+            quads.append(q)
+            signs.append(np.sign(v))
+    order = np.argsort([-abs(_signed_volume(m, q)) for q in quads]) if quads else []
+    return _ToolModel(tool, D, tuple(quads[i] for i in order), np.array([signs[i] for i in order]))
+
+
+def _handedness_ok(model: _ToolModel, points: np.ndarray, index) -> bool:
+    """False when the correspondence mirrors a non-flat tool."""
+    for q, s in zip(model.quads, model.quad_sign):
+        if all(index[k] >= 0 for k in q):
+            return np.sign(_signed_volume(points[[index[k] for k in q]], range(4))) == s
+    return True
+
+
+def _collinear(points: np.ndarray, tolerance_mm: float) -> bool:
+    c = points - points.mean(0)
+    s = np.linalg.svd(c, compute_uv=False)
+    return s[1] <= tolerance_mm * np.sqrt(len(points))
+
+
+def _search(D_pts: np.ndarray, D_tool: np.ndarray, tolerance_mm: float, min_markers: int,
+            forbid: np.ndarray | None, allowed: np.ndarray | None) -> list[tuple]:
+    """All correspondences with the most markers (>= min_markers) consistent in distance."""
+    N, M = len(D_tool), len(D_pts)
+    if M < min_markers:
+        return []
+    compat = np.abs(D_pts[None, None, :, :] - D_tool[:, :, None, None]) <= tolerance_mm   # (N, N, M, M)
+    idx = np.arange(M)
+    compat[:, :, idx, idx] = False
+    cand0 = np.ones((N, M), bool) if allowed is None else np.repeat(allowed[None], N, axis=0)
+    # A marker can only go to a point with enough partners at the right distances.
+    solutions: list[tuple] = []
+    best = [min_markers]
+    assign = [-1] * N
+
+    def rec(k: int, cand: np.ndarray, count: int) -> None:
+        if count + (N - k) < best[0]:
+            return
+        if k == N:
+            if count > best[0]:
+                best[0] = count
+                solutions.clear()
+            solutions.append(tuple(assign))
+            return
+        for p in np.flatnonzero(cand[k]):
+            assign[k] = int(p)
+            new = cand & compat[k, :, p, :]
+            if forbid is not None:
+                new &= ~forbid[p][None, :]
+            rec(k + 1, new, count + 1)
+        assign[k] = -1
+        rec(k + 1, cand, count)
+
+    rec(0, cand0, 0)
+    return solutions
+
+
+def tool_symmetries(tool: MarkerTool, tolerance_mm: float = 1.0) -> tuple[tuple[int, ...], ...]:
+    """Non-identity marker permutations that a rotation of the tool realises within
+    ``tolerance_mm`` (each distance kept, handedness kept for a non-flat tool).
+
+    Returns
+    -------
+    tuple of permutations
+        ``perm[k]`` is the marker that marker ``k`` lands on. Empty for an asymmetric tool.
+    """
+    model = _model(tool, tolerance_mm)
+    sols = _search(model.D, model.D, tolerance_mm, len(model.D), None, None)
+    ident = tuple(range(len(model.D)))
+    return tuple(s for s in sols if s != ident and _handedness_ok(model, tool.markers, s))
+
+
+def _twin(a: _ToolModel, b: _ToolModel, tolerance_mm: float) -> str | None:
+    if len(a.D) != len(b.D):
+        return None
+    sols = _search(b.D, a.D, tolerance_mm, len(a.D), None, None)
+    if not sols:
+        return None
+    if any(_handedness_ok(a, b.tool.markers, s) for s in sols):
+        return "identical"
+    return "mirror"
+
+
+@dataclass(frozen=True)
+class ToolCatalog:
+    """The tools to identify and how strictly.
+
+    Parameters
+    ----------
+    tools : sequence of MarkerTool
+        Distinct names.
+    tolerance_mm : float
+        Largest difference between a measured and a defined inter-marker distance. It must
+        cover the triangulation error of two markers (a few sigma of
+        :func:`~tracksynth.triangulate.triangulation_covariance`, doubled).
+    min_markers : int
+        Fewest markers of a tool that count as found (>= 3, as a pose needs).
+
+    Attributes
+    ----------
+    symmetries : dict[str, tuple]
+        Per tool, its symmetry permutations (:func:`tool_symmetries`); empty tuple if none.
+    twins : tuple of (str, str, str)
+        Pairs of tools distances cannot tell apart, with ``"identical"`` or ``"mirror"`` (told
+        apart only by handedness, and not when a marker is missing).
+
+    Warns
+    -----
+    ToolDefinitionWarning
+        For every symmetric tool and every twin pair.
+    """
+
+    tools: tuple
+    tolerance_mm: float = 1.0
+    min_markers: int = 3
+    symmetries: dict = field(init=False, repr=False, compare=False)
+    twins: tuple = field(init=False, repr=False, compare=False)
+    _models: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        tools = tuple(self.tools)
+        if not tools or not all(isinstance(t, MarkerTool) for t in tools):
+            raise IdentifyError("tools must be a non-empty sequence of MarkerTool")
+        names = [t.name for t in tools]
+        if len(set(names)) != len(names):
+            raise IdentifyError(f"tool names must be distinct, got {names}")
+        if not (np.isfinite(self.tolerance_mm) and self.tolerance_mm > 0):
+            raise IdentifyError(f"tolerance_mm must be > 0 mm, got {self.tolerance_mm}")
+        if not isinstance(self.min_markers, (int, np.integer)) or self.min_markers < 3:
+            raise IdentifyError(f"min_markers must be an integer >= 3, got {self.min_markers!r}")
+        models = tuple(_model(t, self.tolerance_mm) for t in tools)
+        sym = {t.name: tool_symmetries(t, self.tolerance_mm) for t in tools}
+        twins = []
+        for (i, a), (j, b) in itertools.combinations(enumerate(models), 2):
+            kind = _twin(a, b, self.tolerance_mm)
+            if kind:
+                twins.append((tools[i].name, tools[j].name, kind))
+        object.__setattr__(self, "tools", tools)
+        object.__setattr__(self, "symmetries", sym)
+        object.__setattr__(self, "twins", tuple(twins))
+        object.__setattr__(self, "_models", models)
+        for name, perms in sym.items():
+            if perms:
+                warnings.warn(f"tool {name!r} is symmetric ({len(perms) + 1} marker orders fit it equally): "
+                              "its pose is chosen by continuity with the previous frame, or flagged AMBIGUOUS",
+                              ToolDefinitionWarning, stacklevel=2)
+        for a, b, kind in twins:
+            how = "told apart only by handedness" if kind == "mirror" else "not told apart"
+            warnings.warn(f"tools {a!r} and {b!r} have the same inter-marker distances ({kind}): {how}",
+                          ToolDefinitionWarning, stacklevel=2)
+
+    def __hash__(self):
+        return id(self)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.tools)
+
+    def tool(self, name: str) -> MarkerTool:
+        return self.tools[self.names.index(name)]
+
+
+@dataclass(frozen=True)
+class ToolMatch:
+    """One tool in one frame.
+
+    Attributes
+    ----------
+    tool : str
+    index : (N,) int
+        Point index of each marker, -1 where missing (all -1 when not found).
+    status : ToolStatus
+    n_markers : int
+        Markers identified.
+    distance_rms_mm : float
+        RMS difference between measured and defined inter-marker distances (NaN if not found).
+    n_equivalent : int
+        Equally valid correspondences on the chosen points (1 for an asymmetric tool).
+    """
+
+    tool: str
+    index: np.ndarray
+    status: ToolStatus
+    n_markers: int
+    distance_rms_mm: float
+    n_equivalent: int = 1
+
+    @property
+    def found(self) -> bool:
+        return not (self.status & ToolStatus.NOT_FOUND)
+
+
+def _not_found(tool: MarkerTool) -> ToolMatch:
+    return ToolMatch(tool.name, np.full(len(tool.markers), -1), ToolStatus.NOT_FOUND, 0, float("nan"), 0)
+
+
+def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, cat: ToolCatalog,
+          forbid, allowed, previous) -> ToolMatch:
+    tool = model.tool
+    sols = _search(D_pts, model.D, cat.tolerance_mm, cat.min_markers, forbid, allowed)
+    sols = [s for s in sols if _handedness_ok(model, points, s)
+            and not _collinear(points[[p for p in s if p >= 0]], cat.tolerance_mm)]
+    if not sols:
+        return _not_found(tool)
+    S = np.array(sols)                                   # (K, N)
+    have = S >= 0
+    iu = np.triu_indices(len(model.D), 1)
+    Dm = D_pts[np.maximum(S, 0)[:, :, None], np.maximum(S, 0)[:, None, :]]
+    pair_ok = (have[:, :, None] & have[:, None, :])[:, iu[0], iu[1]]
+    err = (Dm - model.D[None])[:, iu[0], iu[1]]
+    rms = np.sqrt(np.sum(np.where(pair_ok, err ** 2, 0.0), 1) / pair_ok.sum(1))
+    sets = [frozenset(int(p) for p in s if p >= 0) for s in sols]
+    best_set = sets[int(np.argmin(rms))]
+    same = [k for k in range(len(sols)) if sets[k] == best_set]
+    status = ToolStatus.OK
+    if len(set(sets)) > 1:
+        status |= ToolStatus.AMBIGUOUS
+    if len(same) > 1:
+        if previous is not None:
+            R, t = previous
+            pred = tool.markers @ np.asarray(R).T + np.asarray(t)
+            cost = [np.sum(np.where(have[k][:, None], points[np.maximum(S[k], 0)] - pred, 0.0) ** 2) for k in same]
+            chosen = same[int(np.argmin(cost))]
+            status |= ToolStatus.SYMMETRIC
+        else:
+            chosen = same[int(np.argmin(rms[same]))]
+            status |= ToolStatus.AMBIGUOUS
+    else:
+        chosen = same[0]
+    n = int(have[chosen].sum())
+    if n < len(model.D):
+        status |= ToolStatus.PARTIAL
+    return ToolMatch(tool.name, S[chosen].copy(), status, n, float(rms[chosen]), len(same))
+
+
+def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | None = None) -> dict[str, ToolMatch]:
+    """Identify the tools of ``catalog`` among triangulated points.
+
+    Parameters
+    ----------
+    points_mm : (M, 3) array
+        Triangulated points, camera-1 frame, mm (NaN rows are ignored).
+    catalog : ToolCatalog
+    sources : (M, 2) int array, optional
+        The detections (camera-1 index, camera-2 index) each point was triangulated from; two
+        points sharing a detection are never used together, by one tool or by two.
+    previous : dict, optional
+        ``{tool name: (R (3, 3), t (3,))}``, the previous frame's ``T_cam1_tool``, used to choose
+        among the equivalent correspondences of a symmetric tool.
+
+    Returns
+    -------
+    dict[str, ToolMatch]
+        One entry per tool of the catalog, in catalog order. Each point is used by at most one
+        tool: where two tools claim points, the one with more markers (then the smaller distance
+        error) keeps them and the other is searched again without them.
+    """
+    P = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
+    M = len(P)
+    valid = np.all(np.isfinite(P), axis=1)
+    D = _distances(np.where(valid[:, None], P, 0.0))
+    forbid = None
+    if sources is not None:
+        src = np.asarray(sources).reshape(-1, 2)
+        if len(src) != M:
+            raise IdentifyError(f"sources must have one row per point ({M}), got {len(src)}")
+        forbid = ((src[:, None, 0] == src[None, :, 0]) | (src[:, None, 1] == src[None, :, 1]))
+        np.fill_diagonal(forbid, False)
+    previous = previous or {}
+    free = valid.copy()
+    result: dict[str, ToolMatch] = {}
+    pending = list(range(len(catalog.tools)))
+    matches = {i: _best(catalog._models[i], P, D, catalog, forbid, free, previous.get(catalog.tools[i].name))
+               for i in pending}
+    while pending:
+        found = [i for i in pending if matches[i].found]
+        if not found:
+            break
+        # The most complete, then the most exact claim wins its points.
+        win = min(found, key=lambda i: (-matches[i].n_markers, matches[i].distance_rms_mm, i))
+        m = matches[win]
+        result[catalog.tools[win].name] = m
+        pending.remove(win)
+        used = m.index[m.index >= 0]
+        taken = np.zeros(M, bool)
+        taken[used] = True
+        if forbid is not None:
+            taken |= forbid[used].any(axis=0)
+        free &= ~taken
+        for i in pending:
+            if matches[i].found and np.any(taken[matches[i].index[matches[i].index >= 0]]):
+                if set(matches[i].index[matches[i].index >= 0]) == set(used) and matches[i].n_markers == m.n_markers:
+                    # Another tool fits these very points as well (a twin definition).
+                    result[m.tool] = m = dataclasses.replace(m, status=m.status | ToolStatus.AMBIGUOUS)
+                matches[i] = _best(catalog._models[i], P, D, catalog, forbid, free,
+                                   previous.get(catalog.tools[i].name))
+    for i in pending:
+        result[catalog.tools[i].name] = matches[i] if matches[i].found else _not_found(catalog.tools[i])
+    return {name: result[name] for name in catalog.names}
