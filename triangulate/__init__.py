@@ -8,6 +8,7 @@ maps frame B into frame A.
 from .identify import (IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolMatch, ToolStatus, identify,
                        tool_symmetries)
 from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
+from .pivot import PivotError, PivotResult, pivot_calibration
 from .triangulation import (METHODS, StereoGeometry, Triangulated, TriangulationError, fundamental_matrix,
                             projection_matrices, reprojection_error, triangulate, triangulate_rig,
                             triangulation_covariance, triangulation_jacobian, undistort_points)
@@ -17,6 +18,8 @@ __all__ = [
     "IdentifyError", "ToolCatalog", "ToolDefinitionWarning", "ToolMatch", "ToolStatus", "identify", "tool_symmetries",
     # matching
     "METRICS", "MatchingError", "StereoMatches", "epipolar_distance", "match_stereo",
+    # pivot
+    "PivotError", "PivotResult", "pivot_calibration",
     # triangulation
     "METHODS", "StereoGeometry", "Triangulated", "TriangulationError", "fundamental_matrix",
     "projection_matrices", "reprojection_error", "triangulate", "triangulate_rig",
