@@ -122,17 +122,19 @@ def polygon_centroid(poly: np.ndarray) -> tuple[np.ndarray, float]:
 def pass_offsets(n: int, supersampling: int) -> np.ndarray:
     """(n, 2) sub-pixel offsets of the sample grid, one per pass, inside one supersample cell.
 
-    A rank-1 lattice: x is stratified as (j + 1/2)/n and y as (g j mod n + 1/2)/n with g the
-    integer nearest n/phi coprime to n, so n passes of an s x s grid give n s^2 distinct,
-    evenly spread samples per pixel whose mean position is exactly the pixel centre (a biased
-    mean would shift every centroid). One pass has offset 0, the plain grid.
+    A centred rank-1 lattice: x = (j + 1/2)/n and y = frac(g (j + 1/2)/n), g the integer nearest
+    n/phi that is coprime to 2n. Both coordinates are stratified (n distinct levels), so n passes
+    of an s x s grid give n s^2 distinct samples per pixel, and the set is symmetric about the
+    pixel centre, so it adds no bias to the centroid of a symmetric spot (a plain lattice
+    pairs x and y offsets unevenly and shifts centroids by several thousandths of a pixel).
+    One pass has offset 0, the plain grid.
     """
     j = np.arange(n)
     g = max(1, round(n / 1.6180339887498949))
-    while math.gcd(g, n) != 1:
+    while math.gcd(g, 2 * n) != 1:
         g += 1
     x = (j + 0.5) / n
-    y = (np.mod(g * j, n) + 0.5) / n
+    y = np.mod(g * (j + 0.5) / n, 1.0)
     return (np.stack([x, y], axis=1) - 0.5) / supersampling
 
 

@@ -94,7 +94,8 @@ class Renderer:
             self._ctx.close()
             self._ctx = None
 
-    def _draw(self, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray, height: int) -> np.ndarray:
+    def _draw(self, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray, width: int,
+              height: int) -> np.ndarray:
         ctx = self._context()  # first: it fixes the OpenGL platform before pyrender loads
         import pyrender
 
@@ -106,7 +107,7 @@ class Renderer:
         prim = pyrender.Primitive(positions=positions.astype(np.float32), indices=faces, color_0=colours,
                                   material=self._material, mode=pyrender.constants.GLTF.TRIANGLES)
         self._node = self._scene.add(pyrender.Mesh([prim]))
-        return ctx.render(self._scene, (0, 0, self.atlas_px, height))
+        return ctx.render(self._scene, (0, 0, width, height))
 
     # --- coverage -------------------------------------------------------------------------------
     def coverage(self, camera: Camera, spheres: Spheres, bodies: Bodies = Bodies(), *,
@@ -159,15 +160,17 @@ class Renderer:
             nonlocal tiles, pos_parts, rad_parts, face_parts, n_verts
             if not tiles:
                 return
+            page_w = max(t[0] + t[2] for t in tiles)
             page_h = max(t[1] + t[3] for t in tiles)
             atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
-                               np.concatenate(face_parts), page_h)
+                               np.concatenate(face_parts), page_w, page_h)
             for ax, ay, tw, th, (u0, v0), gi in tiles:
                 blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
                 _paste(image, blk / n, u0, v0)
             tiles, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
 
-        for gi, members in enumerate(groups):
+        group_boxes = []
+        for members in groups:
             u0, v0 = boxes[members, 0].min(), boxes[members, 1].min()
             u1, v1 = boxes[members, 2].max(), boxes[members, 3].max()
             if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
@@ -176,9 +179,17 @@ class Renderer:
             if tw > self.atlas_px or th > self.atlas_px:
                 raise ValueError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px}px atlas "
                                  f"holds at supersampling {s}; lower render.supersampling")
+            group_boxes.append((members, u0, v0, u1, v1, tw, th))
+        if not group_boxes:
+            return image, drawn
+        # shelves about as wide as the tiles' total area is tall: a squarish page to read back
+        area = sum(g[5] * g[6] for g in group_boxes) * n
+        shelf_w = int(min(self.atlas_px, max(max(g[5] for g in group_boxes), math.ceil(1.25 * math.sqrt(area)))))
+
+        for gi, (members, u0, v0, u1, v1, tw, th) in enumerate(group_boxes):
             body_tris = _body_triangles(camera, bodies, (u0, v0, u1, v1))
             for i in range(n):
-                if x + tw > self.atlas_px:
+                if x + tw > shelf_w:
                     x, y, shelf_h = 0, y + shelf_h, 0
                 if y + th > self.atlas_px:
                     flush()

@@ -9,6 +9,7 @@ clipped to the bit depth. A noise-free image is the same chain without the rando
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -62,15 +63,75 @@ class Sensor:
         return e
 
     def digitise(self, electrons: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        """Electrons (float) -> DN image of ``dtype``; ``rng=None`` is the noise-free chain."""
-        e = electrons
-        if rng is not None and self.shot_noise:
-            # Poisson only where light fell: markers are sparse and poisson() is costly.
-            e = e.copy()
-            lit = e > 0
-            e[lit] = rng.poisson(e[lit]).astype(np.float32)
-        e = np.minimum(e, np.float32(self.full_well_e))
-        if rng is not None and self.read_noise_e > 0.0:
-            e = e + rng.standard_normal(e.shape, dtype=np.float32) * np.float32(self.read_noise_e)
-        dn = np.float32(self.dark_level_dn) + np.float32(self.gain_dn_per_e) * e
-        return np.clip(np.rint(dn), 0, self.max_dn).astype(self.dtype)
+        """Electrons (float) -> DN image of ``dtype``; ``rng=None`` is the noise-free chain.
+
+        Pixels that collected no light (most of an infrared tracking frame) all share one DN
+        distribution, the rounded read noise around the dark level; when that distribution is
+        concentrated (the usual case) the background is drawn exactly but sparsely: every pixel
+        takes the most likely DN, a Binomial(N, 1 - p_mode) number of uniformly chosen pixels
+        takes one of the others, drawn from the remaining probabilities. The same i.i.d.
+        per-pixel law as drawing every pixel, at a fraction of the cost.
+        """
+        e = np.asarray(electrons, dtype=np.float32)
+        if rng is None:
+            return self._to_dn(np.minimum(e, np.float32(self.full_well_e)))
+        lit = e > 0
+        n_lit = int(np.count_nonzero(lit))
+        pmf, levels = self._dark_pmf()
+        mode = int(np.argmax(pmf))
+        q = 1.0 - pmf[mode]
+        if n_lit > e.size // 4 or q > 0.05:
+            return self._dense(e, rng)
+        out = np.full(e.shape, levels[mode], dtype=self.dtype)
+        flat = out.reshape(-1)
+        k = int(rng.binomial(e.size, q))
+        if k:
+            where = rng.choice(e.size, size=k, replace=False)
+            rest = np.delete(np.arange(len(pmf)), mode)
+            vals = rng.choice(levels[rest], size=k, p=pmf[rest] / q)
+            flat[where] = vals.astype(self.dtype)
+        if n_lit:
+            flat[np.flatnonzero(lit.reshape(-1))] = self._dense(e[lit], rng)
+        return out
+
+    def _dense(self, e: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        e = e.copy()
+        if self.shot_noise:
+            lit = e > 0  # poisson() is costly and the dark pixels' draws are all zero
+            e[lit] = rng.poisson(e[lit])
+        np.minimum(e, np.float32(self.full_well_e), out=e)
+        if self.read_noise_e > 0.0:
+            noise = rng.standard_normal(e.shape, dtype=np.float32)
+            noise *= np.float32(self.read_noise_e)
+            e += noise
+        return self._to_dn(e)
+
+    def _to_dn(self, e: np.ndarray) -> np.ndarray:
+        dn = e * np.float32(self.gain_dn_per_e)
+        dn += np.float32(self.dark_level_dn)
+        np.rint(dn, out=dn)
+        np.clip(dn, 0, self.max_dn, out=dn)
+        return dn.astype(self.dtype)
+
+    def _dark_pmf(self) -> tuple[np.ndarray, np.ndarray]:
+        return _dark_pmf(self)
+
+
+@lru_cache(maxsize=32)
+def _dark_pmf(sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
+    """Probabilities of each DN level for a pixel that collected no light: dark level plus
+    gain x N(0, read_noise_e), rounded to the nearest level and clipped to the bit depth."""
+    from scipy.stats import norm
+
+    sigma = sensor.gain_dn_per_e * sensor.read_noise_e
+    lo = max(0, int(np.floor(sensor.dark_level_dn - 9 * sigma)) - 1)
+    hi = min(sensor.max_dn, int(np.ceil(sensor.dark_level_dn + 9 * sigma)) + 1)
+    levels = np.arange(lo, hi + 1)
+    if sigma == 0.0:
+        pmf = (levels == np.clip(np.rint(sensor.dark_level_dn), 0, sensor.max_dn)).astype(float)
+    else:
+        cdf = norm.cdf((np.concatenate([levels - 0.5, [hi + 0.5]]) - sensor.dark_level_dn) / sigma)
+        # clipping piles the tails onto the end levels; beyond 9 sigma nothing is lost
+        cdf[0], cdf[-1] = 0.0, 1.0
+        pmf = np.diff(cdf)
+    return pmf / pmf.sum(), levels

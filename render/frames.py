@@ -1,0 +1,173 @@
+"""One scenario frame of one camera: timing, spheres over the exposure, pixels, ground truth.
+
+Ground truth is taken at that camera's capture time (mid-exposure) and given in camera-1
+coordinates; ``u_px, v_px`` project the marker centre into that camera with the full camera
+model, as ``cv2.projectPoints`` with ``calibration.yaml`` does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracksynth.scene import Scenario
+from tracksynth.scene.pose import apply, quat_wxyz
+
+from .renderer import Bodies, Renderer, Spheres, instants
+
+#: instants per exposure used to measure how far markers move in pixels (for the automatic
+#: choice of time samples); the path is piecewise linear between them.
+PROBE_INSTANTS = 17
+
+
+@dataclass(frozen=True)
+class FrameTiming:
+    t_trigger_s: float
+    t_exposure_start_s: float
+    exposure_s: float
+
+    @property
+    def t_capture_s(self) -> float:
+        return self.t_exposure_start_s + 0.5 * self.exposure_s
+
+
+@dataclass
+class CameraFrame:
+    """A rendered image and its ground truth."""
+
+    frame: int
+    camera: int
+    image: np.ndarray
+    timing: FrameTiming
+    n_instants: int
+    markers: list  # rows: tool, marker, x, y, z (camera 1), radius, u, v, visible
+    poses: list  # rows: tool, qw, qx, qy, qz, tx, ty, tz (T_cam1_tool at capture time)
+
+
+def rngs(seed: int, frame: int, camera: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """(noise, jitter) generators of one frame and camera, independent of how frames are split
+    over workers: one SeedSequence per run, spawned by (frame, camera, stream)."""
+    mk = lambda stream: np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(frame, camera, stream))))
+    return mk(0), mk(1)
+
+
+def frame_timing(scenario: Scenario, frame: int, camera: int) -> FrameTiming:
+    timing = scenario.timing[camera]
+    jitter = rngs(scenario.seed, frame, camera)[1].standard_normal() if timing.jitter_s > 0 else 0.0
+    t_trig = float(timing.trigger_times(np.array([frame]), scenario.frame_rate_hz, np.array([jitter]))[0])
+    start = float(timing.window(np.array([t_trig]))[0][0])
+    return FrameTiming(t_trig, start, timing.exposure_s)
+
+
+def _poses_cam(scenario: Scenario, camera: int, t: np.ndarray):
+    """Per tool, T_cam_tool at times t: rotations (..., 3, 3), translations (..., 3)."""
+    T = scenario.rig.T_cam_cam1(camera)
+    Rc, tc = T.R, T.t
+    out = []
+    for ti in scenario.tools:
+        R, p = ti.motion.poses(t)
+        out.append((Rc @ R, p @ Rc.T + tc))
+    return out
+
+
+def _strays_cam(scenario: Scenario, camera: int) -> np.ndarray:
+    if not scenario.strays:
+        return np.zeros((0, 3))
+    T = scenario.rig.T_cam_cam1(camera)
+    return np.array([s.position_mm for s in scenario.strays]) @ T.R.T + T.t
+
+
+def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int:
+    """Instants for this exposure: ``render.time_samples`` if set, else enough that no marker
+    moves more than ``render.max_step_px`` between two, and at least ``render.min_passes``."""
+    rs = scenario.render
+    if rs.time_samples > 0:
+        return rs.time_samples
+    if not scenario.tools:
+        return rs.min_passes
+    cam = scenario.rig.cameras()[camera]
+    t = timing.t_exposure_start_s + np.linspace(0.0, timing.exposure_s, PROBE_INSTANTS)
+    longest = 0.0
+    for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools):
+        uv = cam.project(apply(R, p, ti.tool.markers))  # (T, M, 2)
+        step = np.linalg.norm(np.diff(uv, axis=0), axis=-1)
+        if np.all(np.isfinite(step)):
+            longest = max(longest, float(step.sum(axis=0).max()))
+    need = math.ceil(longest / rs.max_step_px) if longest > 0 else 1
+    return int(min(rs.max_time_samples, max(need, rs.min_passes)))
+
+
+def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, camera: int) -> CameraFrame:
+    """Render one camera's image of one frame, with its ground truth."""
+    cam = scenario.rig.cameras()[camera]
+    timing = frame_timing(scenario, frame, camera)
+    n = choose_instants(scenario, camera, timing)
+    t = instants(timing.t_exposure_start_s, timing.exposure_s, n)
+    rs = scenario.render
+
+    centres, radius, bright, bodies = [], [], [], []
+    for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools):
+        centres.append(apply(R, p, ti.tool.markers))  # (n, M, 3)
+        radius += [ti.tool.radius_mm] * len(ti.tool.markers)
+        bright += [1.0] * len(ti.tool.markers)
+        if ti.tool.body is not None:
+            mesh = ti.tool.body.trimesh()
+            bodies.append((apply(R, p, np.asarray(mesh.vertices)), np.asarray(mesh.faces)))
+    strays = _strays_cam(scenario, camera)
+    if len(strays):
+        centres.append(np.broadcast_to(strays, (n,) + strays.shape))
+        radius += [s.radius_mm for s in scenario.strays]
+        bright += [s.brightness for s in scenario.strays]
+    C = np.concatenate(centres, axis=1) if centres else np.zeros((n, 0, 3))
+    coverage, _ = renderer.coverage(
+        cam, Spheres(C, np.asarray(radius, float), np.asarray(bright, float)), Bodies(tuple(bodies)),
+        supersampling=rs.supersampling, profile_exponent=None if rs.profile == "flat" else rs.profile_exponent,
+        margin_px=1 + math.ceil(3.0 * scenario.sensor.psf_sigma_px))
+    sensor = scenario.sensor
+    electrons = sensor.electrons(coverage, timing.exposure_s)
+    image = sensor.digitise(electrons, rngs(scenario.seed, frame, camera)[0] if scenario.noise else None)
+    markers, poses = ground_truth(scenario, camera, timing.t_capture_s)
+    return CameraFrame(frame, camera, image, timing, n, markers, poses)
+
+
+def ground_truth(scenario: Scenario, camera: int, t_capture_s: float):
+    cam = scenario.rig.cameras()[camera]
+    T = scenario.rig.T_cam_cam1(camera)
+    markers, poses = [], []
+    t = np.array([t_capture_s])
+    for ti in scenario.tools:
+        R, p = ti.motion.poses(t)
+        R, p = R[0], p[0]
+        x_cam1 = ti.tool.markers @ R.T + p
+        x_cam = x_cam1 @ T.R.T + T.t
+        uv = cam.project(x_cam)
+        visible = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+        if ti.tool.body is not None and visible.any():
+            visible &= ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
+        for k in range(len(x_cam1)):
+            markers.append((ti.tool.name, k, *x_cam1[k], ti.tool.radius_mm, *uv[k], int(visible[k])))
+        q = quat_wxyz(R)
+        poses.append((ti.tool.name, *q, *p))
+    return markers, poses
+
+
+def _occluded(mesh, R, p, T, x_cam, radius_mm) -> np.ndarray:
+    """Markers whose centre is hidden from the camera by the tool body (a ray test)."""
+    import trimesh
+
+    m = mesh.copy()
+    M = np.eye(4)
+    M[:3, :3] = T.R @ R
+    M[:3, 3] = T.R @ p + T.t
+    m.apply_transform(M)
+    dist = np.linalg.norm(x_cam, axis=1)
+    dirs = x_cam / dist[:, None]
+    locs, ray_idx, _ = trimesh.ray.ray_triangle.RayMeshIntersector(m).intersects_location(
+        np.zeros_like(x_cam), dirs, multiple_hits=False)
+    hidden = np.zeros(len(x_cam), bool)
+    if len(ray_idx):
+        hit = np.linalg.norm(locs, axis=1)
+        hidden[ray_idx[hit < dist[ray_idx] - radius_mm]] = True
+    return hidden
