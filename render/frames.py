@@ -44,6 +44,7 @@ class CameraFrame:
     n_instants: int
     markers: list  # rows: tool, marker, x, y, z (camera 1), radius, u, v, visible
     poses: list  # rows: tool, qw, qx, qy, qz, tx, ty, tz (T_cam1_tool at capture time)
+    png: bytes | None = None  # the encoded image, when a worker process has encoded it
 
 
 def rngs(seed: int, frame: int, camera: int) -> tuple[np.random.Generator, np.random.Generator]:

@@ -1,0 +1,378 @@
+"""Image sets on disk: the public format of DESIGN.md, written atomically and read back.
+
+```
+DIR/scenario.toml      the resolved scenario (``tracksynth render DIR/scenario.toml`` reproduces DIR)
+DIR/calibration.yaml   cv2.FileStorage: image_width, image_height, K1, D1, K2, D2, R, T (mm)
+DIR/frames.csv         frame, camera, image, t_trigger_s, t_exposure_start_s, exposure_s
+DIR/markers.csv        frame, camera, tool, marker, x_mm, y_mm, z_mm, radius_mm, u_px, v_px, visible
+DIR/poses.csv          frame, camera, tool, qw, qx, qy, qz, tx_mm, ty_mm, tz_mm
+DIR/cam0/000000.png    camera 1 (the reference; ``camera`` = 0 in the CSVs); cam1/ is camera 2
+DIR/manifest.json      sha256 of every file, package versions, seed
+```
+
+Writing goes to a hidden sibling folder that replaces ``DIR`` only once everything, the manifest
+last, is on disk; every file is itself written under a temporary name, checked for its length and
+renamed. An interrupted or failed render (full disk, read-only folder) therefore leaves ``DIR``
+as it was, and a manifest never lists a truncated file.
+
+Reading accepts any folder with ``calibration.yaml`` and grayscale images in ``cam0/`` and
+``cam1/`` (paired by sorted file name when there is no ``frames.csv``), so a user's own images
+go through ``detect`` and ``track`` the same way.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tracksynth.scene import Camera, Pose, Scenario, StereoRig, TracksynthError
+
+FORMAT = "tracksynth-imageset/1"
+FRAMES_COLUMNS = ("frame", "camera", "image", "t_trigger_s", "t_exposure_start_s", "exposure_s")
+MARKERS_COLUMNS = ("frame", "camera", "tool", "marker", "x_mm", "y_mm", "z_mm", "radius_mm", "u_px", "v_px", "visible")
+POSES_COLUMNS = ("frame", "camera", "tool", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm")
+IMAGE_SUFFIXES = (".png", ".pgm", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
+
+
+class ImageSetError(TracksynthError):
+    """An image set (or a folder given as one) cannot be read or written as asked."""
+
+
+# --- atomic writes ----------------------------------------------------------------------------
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` under a temporary name, check its length, then rename.
+
+    Errors of the disk (full, read-only) surface as OSError naming the file; nothing partial is
+    left under the final name.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            size = os.fstat(f.fileno()).st_size
+        if size != len(data):
+            raise OSError(28, f"short write ({size} of {len(data)} bytes)", str(path))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _csv_bytes(columns, rows) -> bytes:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for row in rows:
+        w.writerow([_fmt(v) for v in row])
+    return buf.getvalue().encode()
+
+
+def _fmt(v):
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))  # shortest round-trip text: CSVs reproduce the floats exactly
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise ImageSetError(f"OpenCV could not encode a {image.dtype} image of shape {image.shape} as PNG")
+    return buf.tobytes()
+
+
+# --- calibration ------------------------------------------------------------------------------
+
+def calibration_text(rig: StereoRig) -> str:
+    """``calibration.yaml`` contents for a rig, written by cv2.FileStorage."""
+    import cv2
+
+    c1, c2 = rig.camera1, rig.camera2
+    if (c1.width_px, c1.height_px) != (c2.width_px, c2.height_px):
+        raise ImageSetError("calibration.yaml holds one image size: both cameras must have the same size")
+    fs = cv2.FileStorage(".yaml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    fs.write("image_width", c1.width_px)
+    fs.write("image_height", c1.height_px)
+    fs.write("K1", c1.K)
+    fs.write("D1", c1.D.reshape(1, 5))
+    fs.write("K2", c2.K)
+    fs.write("D2", c2.D.reshape(1, 5))
+    fs.write("R", rig.R)
+    fs.write("T", rig.T.reshape(3, 1))
+    return fs.releaseAndGetString()
+
+
+def read_calibration(path) -> StereoRig:
+    """Read ``calibration.yaml`` into a rig; one-line errors name the file and the cause."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise ImageSetError(f"{path}: calibration file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:
+        raise ImageSetError(f"{path}: not a readable OpenCV YAML file ({str(exc).strip().splitlines()[-1]})") from None
+    if not fs.isOpened():
+        raise ImageSetError(f"{path}: not a readable OpenCV YAML file")
+
+    def mat(name, shape):
+        node = fs.getNode(name)
+        if node.empty():
+            raise ImageSetError(f"{path}: {name} is missing")
+        m = node.mat()
+        if m is None or m.size != int(np.prod(shape)):
+            raise ImageSetError(f"{path}: {name} must be a {'x'.join(map(str, shape))} matrix")
+        m = np.asarray(m, float).reshape(shape)
+        if not np.all(np.isfinite(m)):
+            raise ImageSetError(f"{path}: {name} holds NaN or inf")
+        return m
+
+    def integer(name):
+        node = fs.getNode(name)
+        if node.empty() or not node.isInt():
+            raise ImageSetError(f"{path}: {name} is missing or not an integer")
+        return int(node.real())
+
+    w, h = integer("image_width"), integer("image_height")
+    K1, D1, K2, D2 = mat("K1", (3, 3)), mat("D1", (5,)), mat("K2", (3, 3)), mat("D2", (5,))
+    R, T = mat("R", (3, 3)), mat("T", (3,))
+    fs.release()
+    if abs(np.linalg.det(R) - 1.0) > 1e-6 or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ImageSetError(f"{path}: R is not a rotation matrix")
+    try:
+        cams = [Camera(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2], *D) for K, D in ((K1, D1), (K2, D2))]
+        rig = StereoRig(cams[0], cams[1], Pose.from_rt(R, T), _midpoint_rig(R, T))
+    except TracksynthError as exc:
+        raise ImageSetError(f"{path}: {exc}") from None
+    return rig
+
+
+def _midpoint_rig(R, T) -> Pose:
+    """A rig frame at the middle of the baseline with camera 1's orientation turned halfway
+    towards camera 2's (used only for placing things; not part of the calibration file)."""
+    from scipy.spatial.transform import Rotation
+
+    c2_in_cam1 = -R.T @ T
+    half = Rotation.from_matrix(R.T).as_rotvec() / 2.0  # R_cam1_cam2 ^ (1/2)
+    R_cam1_rig = Rotation.from_rotvec(half).as_matrix()
+    return Pose.from_rt(R_cam1_rig, c2_in_cam1 / 2.0)
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for dist in ("tracksynth", "numpy", "scipy", "opencv-contrib-python-headless", "pyrender2", "PyOpenGL", "trimesh"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def prepare_output(out_dir, overwrite: bool) -> Path:
+    """Check that ``out_dir`` may be written, before anything is rendered; returns it resolved."""
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise ImageSetError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise ImageSetError(f"output folder {out} is not empty; use --overwrite to replace it")
+    parent = out.parent
+    if not parent.exists():
+        try:
+            parent.mkdir(parents=True)
+        except OSError as exc:
+            raise ImageSetError(f"cannot create {parent}: {exc.strerror}") from None
+    if not os.access(parent, os.W_OK):
+        raise ImageSetError(f"cannot write in {parent}: permission denied")
+    return out
+
+
+class ImageSetWriter:
+    """Collects an image set in a hidden staging folder; ``commit`` puts it in place."""
+
+    def __init__(self, out_dir, scenario: Scenario, *, overwrite: bool = False):
+        self.out = prepare_output(out_dir, overwrite)
+        self.scenario = scenario
+        self.stage = self.out.with_name(f".{self.out.name}.staging-{os.getpid()}")
+        if self.stage.exists():
+            shutil.rmtree(self.stage)
+        self.stage.mkdir()
+        (self.stage / "cam0").mkdir()
+        (self.stage / "cam1").mkdir()
+        self._hashes: dict[str, str] = {}
+        self._frames, self._markers, self._poses = [], [], []
+        self._put("scenario.toml", scenario.to_toml().encode())
+        self._put("calibration.yaml", calibration_text(scenario.rig).encode())
+
+    def _put(self, rel: str, data: bytes):
+        write_bytes_atomic(self.stage / rel, data)
+        self._hashes[rel] = hashlib.sha256(data).hexdigest()
+
+    def add(self, cf) -> None:
+        """Add one rendered ``CameraFrame``."""
+        rel = f"cam{cf.camera}/{cf.frame:06d}.png"
+        self._put(rel, cf.png if cf.png is not None else encode_png(cf.image))
+        t = cf.timing
+        self._frames.append((cf.frame, cf.camera, rel, t.t_trigger_s, t.t_exposure_start_s, t.exposure_s))
+        self._markers += [(cf.frame, cf.camera, *row) for row in cf.markers]
+        self._poses += [(cf.frame, cf.camera, *row) for row in cf.poses]
+
+    def commit(self, extra: dict | None = None) -> Path:
+        order = lambda r: (r[0], r[1])
+        self._put("frames.csv", _csv_bytes(FRAMES_COLUMNS, sorted(self._frames, key=order)))
+        self._put("markers.csv", _csv_bytes(MARKERS_COLUMNS, sorted(self._markers, key=order)))
+        self._put("poses.csv", _csv_bytes(POSES_COLUMNS, sorted(self._poses, key=order)))
+        manifest = {"format": FORMAT, "scenario": self.scenario.name, "seed": self.scenario.seed,
+                    "frames": self.scenario.frames, "noise": self.scenario.noise, "versions": _versions(),
+                    **(extra or {}), "files": dict(sorted(self._hashes.items()))}
+        write_bytes_atomic(self.stage / "manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())
+        # Swap in: the old set (if any) is moved aside first and removed only once the new one is in place.
+        old = None
+        if self.out.exists():
+            old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+            os.replace(self.out, old)
+        os.replace(self.stage, self.out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.out
+
+    def abort(self):
+        shutil.rmtree(self.stage, ignore_errors=True)
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+def read_csv(path) -> dict[str, np.ndarray]:
+    """A CSV with a header into columns: numeric columns as float or int arrays, others as str."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError as exc:
+        raise ImageSetError(f"{path}: cannot read ({exc.strerror})") from None
+    if not rows:
+        raise ImageSetError(f"{path}: empty file, expected a header line")
+    header, body = rows[0], rows[1:]
+    if any(len(r) != len(header) for r in body):
+        bad = next(i for i, r in enumerate(body) if len(r) != len(header))
+        raise ImageSetError(f"{path}: line {bad + 2} has {len(body[bad])} fields, the header {len(header)}")
+    cols = {}
+    for k, name in enumerate(header):
+        raw = [r[k] for r in body]
+        for conv in (int, float):
+            try:
+                cols[name] = np.array([conv(v) for v in raw], dtype=conv)
+                break
+            except ValueError:
+                continue
+        else:
+            cols[name] = np.array(raw, dtype=str)
+    return cols
+
+
+@dataclass(frozen=True)
+class FrameEntry:
+    frame: int
+    camera: int
+    image: Path
+    t_trigger_s: float = float("nan")
+    t_exposure_start_s: float = float("nan")
+    exposure_s: float = float("nan")
+
+
+class ImageSet:
+    """A folder of stereo frames with its calibration (and, for tracksynth's own sets, the
+    scenario and ground truth)."""
+
+    def __init__(self, root: Path, rig: StereoRig, entries: list[FrameEntry], scenario: Scenario | None):
+        self.root, self.rig, self.entries, self.scenario = root, rig, entries, scenario
+
+    @classmethod
+    def open(cls, root) -> "ImageSet":
+        root = Path(root)
+        if not root.is_dir():
+            raise ImageSetError(f"{root}: no such folder")
+        rig = read_calibration(root / "calibration.yaml")
+        scenario = Scenario.load(root / "scenario.toml") if (root / "scenario.toml").is_file() else None
+        if (root / "frames.csv").is_file():
+            cols = read_csv(root / "frames.csv")
+            missing = [c for c in FRAMES_COLUMNS if c not in cols]
+            if missing:
+                raise ImageSetError(f"{root / 'frames.csv'}: missing column {missing[0]}")
+            entries = [FrameEntry(int(f), int(c), root / str(im), float(a), float(b), float(e))
+                       for f, c, im, a, b, e in zip(*(cols[k] for k in FRAMES_COLUMNS))]
+        else:
+            entries = []
+            for cam in (0, 1):
+                files = sorted(p for p in (root / f"cam{cam}").glob("*") if p.suffix.lower() in IMAGE_SUFFIXES) \
+                    if (root / f"cam{cam}").is_dir() else []
+                entries += [FrameEntry(i, cam, p) for i, p in enumerate(files)]
+            if not entries:
+                raise ImageSetError(f"{root}: no frames.csv and no images in cam0/ or cam1/")
+        return cls(root, rig, sorted(entries, key=lambda e: (e.frame, e.camera)), scenario)
+
+    @property
+    def frames(self) -> list[int]:
+        return sorted({e.frame for e in self.entries})
+
+    def entry(self, frame: int, camera: int) -> FrameEntry | None:
+        for e in self.entries:
+            if e.frame == frame and e.camera == camera:
+                return e
+        return None
+
+    def image(self, frame: int, camera: int) -> np.ndarray:
+        """The grayscale image of one frame and camera (uint8 or uint16), checked against the
+        calibration; ImageSetError names the file and the cause."""
+        e = self.entry(frame, camera)
+        if e is None:
+            raise ImageSetError(f"{self.root}: no image for frame {frame} camera {camera}")
+        return load_image(e.image, self.rig.camera1.width_px, self.rig.camera1.height_px)
+
+    def ground_truth(self, name: str) -> dict[str, np.ndarray]:
+        """``markers`` or ``poses`` columns; ImageSetError if the set has none."""
+        path = self.root / f"{name}.csv"
+        if not path.is_file():
+            raise ImageSetError(f"{path}: not found (is {self.root} a tracksynth image set?)")
+        return read_csv(path)
+
+
+def load_image(path: Path, width: int, height: int) -> np.ndarray:
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise ImageSetError(f"{path}: file not found")
+    im = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if im is None:
+        raise ImageSetError(f"{path}: not a readable image")
+    if im.ndim == 3:
+        if im.shape[2] == 4:
+            im = cv2.cvtColor(im, cv2.COLOR_BGRA2GRAY)
+        else:
+            im = cv2.cvtColor(im, cv2.COLOR_BGR2GRAY)
+    if im.dtype not in (np.uint8, np.uint16):
+        raise ImageSetError(f"{path}: {im.dtype} pixels; expected 8- or 16-bit grayscale")
+    if im.shape != (height, width):
+        raise ImageSetError(f"{path}: image is {im.shape[1]}x{im.shape[0]}, calibration.yaml says {width}x{height}")
+    return im

@@ -1,0 +1,96 @@
+"""Render a whole scenario into an image set, on one or several processes.
+
+Each process owns one OpenGL context and renderer, reused for all its frames. Frames are
+independent (each has its own random streams), so the set is the same for any number of
+workers, byte for byte.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tracksynth.scene import Scenario
+
+from .imageset import ImageSetWriter, encode_png
+
+_worker = {}
+
+
+@dataclass(frozen=True)
+class RenderSummary:
+    out: Path
+    pairs: int
+    seconds: float
+    workers: int
+    instants: tuple[int, int]  # fewest and most exposure instants used
+
+
+def _init(scenario: Scenario, backend: str | None):
+    from .renderer import Renderer
+
+    _worker["scenario"] = scenario
+    _worker["renderer"] = Renderer(backend)
+
+
+def _render_pair(frame: int):
+    from .frames import render_camera_frame
+
+    out = []
+    for camera in (0, 1):
+        cf = render_camera_frame(_worker["renderer"], _worker["scenario"], frame, camera)
+        cf.png = encode_png(cf.image)
+        cf.image = None  # only the encoded image travels back
+        out.append(cf)
+    return out
+
+
+def default_workers(frames: int) -> int:
+    # a worker process costs about two seconds to start (pyrender and OpenGL imports, context)
+    return 1 if frames < 200 else max(1, min(os.cpu_count() or 1, frames // 100))
+
+
+def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, backend: str | None = None,
+                     workers: int = 0, progress: bool = True) -> RenderSummary:
+    """Render ``scenario`` into the image set ``out_dir`` (see ``imageset``)."""
+    from tqdm import tqdm
+
+    from .gl import select_backend
+
+    backend = select_backend(backend)
+    writer = ImageSetWriter(out_dir, scenario, overwrite=overwrite)
+    workers = workers or default_workers(scenario.frames)
+    t0 = time.perf_counter()
+    frames = range(scenario.frames)
+    counts = []
+    bar = tqdm(total=scenario.frames, unit="pair", desc="render", delay=1.0, disable=None if progress else True)
+    try:
+        if workers == 1:
+            _init(scenario, backend)
+            results = map(_render_pair, frames)
+            pool = None
+        else:
+            pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(scenario, backend))
+            results = pool.imap(_render_pair, frames, chunksize=max(1, min(16, scenario.frames // (4 * workers))))
+        for pair in results:
+            for cf in pair:
+                writer.add(cf)
+                counts.append(cf.n_instants)
+            bar.update(1)
+        if pool is not None:
+            pool.close()
+            pool.join()
+        out = writer.commit({"gl_backend": backend})
+    except BaseException:
+        if workers != 1 and "pool" in locals() and pool is not None:
+            pool.terminate()
+        writer.abort()
+        raise
+    finally:
+        bar.close()
+        if workers == 1 and "renderer" in _worker:
+            _worker.pop("renderer").close()
+    return RenderSummary(out, scenario.frames, time.perf_counter() - t0, workers, (min(counts), max(counts)))
