@@ -89,16 +89,39 @@ class Camera:
             xy = p[..., :2] / np.where(z > 0, z, np.nan)[..., None]
         return self.normalised_to_pixels(xy)
 
+    def distortion_jacobian(self, xy: np.ndarray) -> np.ndarray:
+        """d(distorted)/d(normalised) at ``xy`` (..., 2) -> (..., 2, 2)."""
+        x, y = xy[..., 0], xy[..., 1]
+        r2 = x * x + y * y
+        R = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        dR = self.k1 + r2 * (2.0 * self.k2 + 3.0 * self.k3 * r2)
+        J = np.empty(xy.shape[:-1] + (2, 2))
+        J[..., 0, 0] = R + 2.0 * x * x * dR + 2.0 * self.p1 * y + 6.0 * self.p2 * x
+        J[..., 0, 1] = 2.0 * x * y * dR + 2.0 * self.p1 * x + 2.0 * self.p2 * y
+        J[..., 1, 0] = 2.0 * x * y * dR + 2.0 * self.p1 * x + 2.0 * self.p2 * y
+        J[..., 1, 1] = R + 2.0 * y * y * dR + 6.0 * self.p1 * y + 2.0 * self.p2 * x
+        return J
+
     def undistort_pixels(self, uv: np.ndarray) -> np.ndarray:
-        """Pixels (..., 2) -> ideal normalised coordinates (..., 2), by OpenCV's iterative solver
-        run to convergence (residual below 1e-12 in normalised units for sane distortion)."""
+        """Pixels (..., 2) -> ideal normalised coordinates (..., 2).
+
+        OpenCV's iterative ``undistortPoints`` gives the start, then Newton steps on the exact
+        model polish it to rounding (OpenCV alone stops at its fixed-point iteration's accuracy).
+        """
         import cv2
 
         uv = np.asarray(uv, dtype=float)
-        flat = uv.reshape(-1, 1, 2)
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
-        out = cv2.undistortPointsIter(flat, self.K, self.D, None, None, crit)
-        return out.reshape(uv.shape)
+        shape = uv.shape
+        flat = uv.reshape(-1, 2)
+        target = np.column_stack([(flat[:, 0] - self.cx_px) / self.fx_px, (flat[:, 1] - self.cy_px) / self.fy_px])
+        if not self.has_distortion:
+            return target.reshape(shape)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+        xy = cv2.undistortPoints(flat.reshape(-1, 1, 2), self.K, self.D, criteria=crit).reshape(-1, 2)
+        for _ in range(4):
+            resid = self.distort(xy) - target
+            xy = xy - np.linalg.solve(self.distortion_jacobian(xy), resid[..., None])[..., 0]
+        return xy.reshape(shape)
 
     def in_image(self, uv: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
         """True where pixel coordinates lie inside the image (pixel edges at -0.5 and size-0.5)."""

@@ -148,3 +148,21 @@ def test_nan_points_are_ignored_and_bad_parameters_named():
         ToolCatalog((ASYM, ASYM))
     with pytest.raises(IdentifyError, match="sources"):
         identify(P, _catalog([ASYM]), sources=np.zeros((2, 2), int))
+
+
+def test_covariance_widens_the_tolerance_along_the_uncertain_direction():
+    # A tool seen edge-on far away: two markers differ in depth by 80 mm, and depth is known to
+    # sigma_z = 1.5 mm only (the Vega-like rig at 2.4 m with 0.1 px centroids), x and y to 0.1 mm.
+    R = Rotation.from_rotvec([0.0, np.pi / 2, 0.0]).as_matrix()
+    P = ASYM.markers @ R.T + [0.0, 0.0, 2400.0]
+    C = np.broadcast_to(np.diag([0.1, 0.1, 1.5]) ** 2, (4, 3, 3))
+    P_noisy = P + [[0, 0, 2.5], [0, 0, -2.5], [0, 0, 0], [0, 0, 0]]   # 1.7 sigma in depth each
+    cat = _catalog([ASYM], tolerance_mm=1.0, n_sigma=4.0)
+    assert identify(P_noisy, cat)["asym"].n_markers < 4               # 5 mm off one distance
+    m = identify(P_noisy, cat, covariance=C)
+    np.testing.assert_array_equal(m["asym"].index, [0, 1, 2, 3])
+    # Across the line of sight the covariance gives no such room: 5 mm off in x is rejected.
+    P_x = P + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
+    R2 = Rotation.from_rotvec([0.0, 0.0, 0.0]).as_matrix()
+    P_x = ASYM.markers @ R2.T + [0.0, 0.0, 2400.0] + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
+    assert identify(P_x, cat, covariance=C)["asym"].n_markers < 4
