@@ -72,6 +72,16 @@ class _ToolModel:
     D: np.ndarray                 # (N, N) inter-marker distances
     quads: tuple                  # marker quadruples (a, b, c, d) that span a volume, biggest first
     quad_sign: np.ndarray         # their signed-volume signs in the tool frame
+    tolerance_mm: float
+    _collinear: dict = field(default_factory=dict, compare=False)
+
+    def collinear(self, have: np.ndarray) -> bool:
+        """Whether the markers ``have`` (N,) bool are (nearly) on one line: points matching them
+        in distance are then too, and give no pose."""
+        key = have.tobytes()
+        if key not in self._collinear:
+            self._collinear[key] = _collinear(self.tool.markers[have], self.tolerance_mm)
+        return self._collinear[key]
 
 
 def _signed_volume(p: np.ndarray, q) -> np.ndarray:
@@ -92,7 +102,7 @@ def _model(tool: MarkerTool, tolerance_mm: float) -> _ToolModel:
             quads.append(q)
             signs.append(np.sign(v))
     order = np.argsort([-abs(_signed_volume(m, q)) for q in quads]) if quads else []
-    return _ToolModel(tool, D, tuple(quads[i] for i in order), np.array([signs[i] for i in order]))
+    return _ToolModel(tool, D, tuple(quads[i] for i in order), np.array([signs[i] for i in order]), tolerance_mm)
 
 
 def _handedness_ok(model: _ToolModel, points: np.ndarray, index) -> bool:
@@ -109,41 +119,80 @@ def _collinear(points: np.ndarray, tolerance_mm: float) -> bool:
     return s[1] <= tolerance_mm * np.sqrt(len(points))
 
 
-def _search(D_pts: np.ndarray, D_tool: np.ndarray, tolerance_mm: float, min_markers: int,
+def _search(D_pts: np.ndarray, D_tool: np.ndarray, tolerance_mm, min_markers: int,
             forbid: np.ndarray | None, allowed: np.ndarray | None) -> list[tuple]:
-    """All correspondences with the most markers (>= min_markers) consistent in distance."""
+    """All correspondences with the most markers (>= min_markers) consistent in distance.
+
+    ``tolerance_mm`` is a scalar or an (M, M) matrix, one per pair of points.
+    """
     N, M = len(D_tool), len(D_pts)
     if M < min_markers:
         return []
     compat = np.abs(D_pts[None, None, :, :] - D_tool[:, :, None, None]) <= tolerance_mm   # (N, N, M, M)
     idx = np.arange(M)
     compat[:, :, idx, idx] = False
-    cand0 = np.ones((N, M), bool) if allowed is None else np.repeat(allowed[None], N, axis=0)
-    # A marker can only go to a point with enough partners at the right distances.
+    if allowed is not None:
+        compat &= allowed[None, None, None, :]
+    # Marker k can only go to point p if p has a partner at the right distance for at least
+    # min_markers - 1 other markers; this prunes most of the tree at its root.
+    partners = compat.any(axis=3)                                   # (N, N, M)
+    partners[np.arange(N), np.arange(N)] = False
+    cand0 = partners.sum(axis=1) >= min_markers - 1                 # (N, M)
+    if allowed is not None:
+        cand0 &= allowed[None, :]
+    if cand0.any(axis=1).sum() < min_markers:
+        return []
+    # Markers with the fewest candidate points first: the tree branches least near its root.
+    order = [int(k) for k in np.argsort(cand0.sum(axis=1), kind="stable")]
+    # The tree runs on bit sets of points (Python ints): a node costs a few integer operations.
+    compat_bits = _bits(compat[np.ix_(order, order)])               # [k][j][p] -> set of q
+    cand_bits = _bits(cand0[order])                                  # [k] -> set of p
+    forbid_bits = _bits(~forbid) if forbid is not None else None    # [p] -> points usable with p
     solutions: list[tuple] = []
     best = [min_markers]
     assign = [-1] * N
 
-    def rec(k: int, cand: np.ndarray, count: int) -> None:
+    def rec(k: int, cand: list, count: int) -> None:
         if count + (N - k) < best[0]:
             return
         if k == N:
             if count > best[0]:
                 best[0] = count
                 solutions.clear()
-            solutions.append(tuple(assign))
+            out = [-1] * N
+            for pos, marker in enumerate(order):
+                out[marker] = assign[pos]
+            solutions.append(tuple(out))
             return
-        for p in np.flatnonzero(cand[k]):
-            assign[k] = int(p)
-            new = cand & compat[k, :, p, :]
-            if forbid is not None:
-                new &= ~forbid[p][None, :]
+        c = cand[k]
+        row = compat_bits[k]
+        while c:
+            low = c & -c
+            p = low.bit_length() - 1
+            c ^= low
+            assign[k] = p
+            cp = [row[j][p] for j in range(N)]
+            if forbid_bits is not None:
+                fp = forbid_bits[p]
+                new = [cand[j] & cp[j] & fp for j in range(N)]
+            else:
+                new = [cand[j] & cp[j] for j in range(N)]
             rec(k + 1, new, count + 1)
         assign[k] = -1
         rec(k + 1, cand, count)
 
-    rec(0, cand0, 0)
+    rec(0, cand_bits, 0)
     return solutions
+
+
+def _bits(a: np.ndarray):
+    """Boolean array (..., M) -> nested lists of Python ints, bit q set where a[..., q]."""
+    M = a.shape[-1]
+    if M <= 62:
+        return (a.astype(np.int64) @ (np.int64(1) << np.arange(M, dtype=np.int64))).tolist()
+    packed = np.packbits(a, axis=-1, bitorder="little")
+    flat = [int.from_bytes(row.tobytes(), "little") for row in packed.reshape(-1, packed.shape[-1])]
+    return np.array(flat, dtype=object).reshape(a.shape[:-1]).tolist()
 
 
 def tool_symmetries(tool: MarkerTool, tolerance_mm: float = 1.0) -> tuple[tuple[int, ...], ...]:
@@ -181,11 +230,14 @@ class ToolCatalog:
     tools : sequence of MarkerTool
         Distinct names.
     tolerance_mm : float
-        Largest difference between a measured and a defined inter-marker distance. It must
-        cover the triangulation error of two markers (a few sigma of
-        :func:`~tracksynth.triangulate.triangulation_covariance`, doubled).
+        Largest difference between a measured and a defined inter-marker distance beyond the
+        measurement noise: it covers errors of calibration and of the tool's manufacture, and
+        all of the triangulation error where :func:`identify` is given no covariance.
     min_markers : int
         Fewest markers of a tool that count as found (>= 3, as a pose needs).
+    n_sigma : float
+        Where :func:`identify` is given the points' covariance, each distance may also be off
+        by ``n_sigma`` times its standard deviation.
 
     Attributes
     ----------
@@ -204,6 +256,7 @@ class ToolCatalog:
     tools: tuple
     tolerance_mm: float = 1.0
     min_markers: int = 3
+    n_sigma: float = 4.0
     symmetries: dict = field(init=False, repr=False, compare=False)
     twins: tuple = field(init=False, repr=False, compare=False)
     _models: tuple = field(init=False, repr=False, compare=False)
@@ -219,6 +272,8 @@ class ToolCatalog:
             raise IdentifyError(f"tolerance_mm must be > 0 mm, got {self.tolerance_mm}")
         if not isinstance(self.min_markers, (int, np.integer)) or self.min_markers < 3:
             raise IdentifyError(f"min_markers must be an integer >= 3, got {self.min_markers!r}")
+        if not (np.isfinite(self.n_sigma) and self.n_sigma >= 0):
+            raise IdentifyError(f"n_sigma must be >= 0, got {self.n_sigma}")
         models = tuple(_model(t, self.tolerance_mm) for t in tools)
         sym = {t.name: tool_symmetries(t, self.tolerance_mm) for t in tools}
         twins = []
@@ -285,22 +340,26 @@ def _not_found(tool: MarkerTool) -> ToolMatch:
     return ToolMatch(tool.name, np.full(len(tool.markers), -1), ToolStatus.NOT_FOUND, 0, float("nan"), 0)
 
 
-def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, cat: ToolCatalog,
+def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: ToolCatalog,
           forbid, allowed, previous) -> ToolMatch:
     tool = model.tool
-    sols = _search(D_pts, model.D, cat.tolerance_mm, cat.min_markers, forbid, allowed)
-    sols = [s for s in sols if _handedness_ok(model, points, s)
-            and not _collinear(points[[p for p in s if p >= 0]], cat.tolerance_mm)]
+    sols = _search(D_pts, model.D, tol, cat.min_markers, forbid, allowed)
     if not sols:
         return _not_found(tool)
     S = np.array(sols)                                   # (K, N)
     have = S >= 0
-    iu = np.triu_indices(len(model.D), 1)
-    Dm = D_pts[np.maximum(S, 0)[:, :, None], np.maximum(S, 0)[:, None, :]]
-    pair_ok = (have[:, :, None] & have[:, None, :])[:, iu[0], iu[1]]
-    err = (Dm - model.D[None])[:, iu[0], iu[1]]
-    rms = np.sqrt(np.sum(np.where(pair_ok, err ** 2, 0.0), 1) / pair_ok.sum(1))
-    sets = [frozenset(int(p) for p in s if p >= 0) for s in sols]
+    keep = [k for k in range(len(sols)) if not model.collinear(have[k])
+            and (not model.quads or _handedness_ok(model, points, sols[k]))]
+    if not keep:
+        return _not_found(tool)
+    if len(keep) < len(sols):
+        S, have, sols = S[keep], have[keep], [sols[k] for k in keep]
+    # Squared distance errors summed over the pairs of found markers (each pair twice).
+    Si = np.maximum(S, 0)
+    err2 = np.where(have[:, :, None] & have[:, None, :], (D_pts[Si[:, :, None], Si[:, None, :]] - model.D) ** 2, 0.0)
+    n_found = have.sum(1)
+    rms = np.sqrt(err2.sum((1, 2)) / (n_found * (n_found - 1)))
+    sets = [frozenset(p for p in s if p >= 0) for s in sols]
     best_set = sets[int(np.argmin(rms))]
     same = [k for k in range(len(sols)) if sets[k] == best_set]
     status = ToolStatus.OK
@@ -324,7 +383,8 @@ def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, cat: ToolCat
     return ToolMatch(tool.name, S[chosen].copy(), status, n, float(rms[chosen]), len(same))
 
 
-def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | None = None) -> dict[str, ToolMatch]:
+def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | None = None,
+             covariance=None) -> dict[str, ToolMatch]:
     """Identify the tools of ``catalog`` among triangulated points.
 
     Parameters
@@ -338,6 +398,11 @@ def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | 
     previous : dict, optional
         ``{tool name: (R (3, 3), t (3,))}``, the previous frame's ``T_cam1_tool``, used to choose
         among the equivalent correspondences of a symmetric tool.
+    covariance : (M, 3, 3) array, optional
+        Covariance of each point, mm^2 (:func:`~tracksynth.triangulate.triangulation_covariance`).
+        The distance between points p and q may then differ from the definition by
+        ``tolerance_mm + n_sigma * sigma_pq``, with ``sigma_pq`` the standard deviation of
+        their distance: far from the cameras, where depth is uncertain, the tolerance widens.
 
     Returns
     -------
@@ -349,7 +414,20 @@ def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | 
     P = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
     M = len(P)
     valid = np.all(np.isfinite(P), axis=1)
-    D = _distances(np.where(valid[:, None], P, 0.0))
+    P0 = np.where(valid[:, None], P, 0.0)
+    D = _distances(P0)
+    tol = catalog.tolerance_mm
+    if covariance is not None:
+        C = np.asarray(covariance, dtype=np.float64)
+        if C.shape != (M, 3, 3):
+            raise IdentifyError(f"covariance must be ({M}, 3, 3) mm^2, got shape {C.shape}")
+        C = np.where(np.isfinite(C), C, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = (P0[:, None, :] - P0[None, :, :]) / D[..., None]
+        u = np.nan_to_num(u)
+        # Points are triangulated from different detections: independent, variances add.
+        var = np.einsum("pqi,pij,pqj->pq", u, C, u) + np.einsum("pqi,qij,pqj->pq", u, C, u)
+        tol = catalog.tolerance_mm + catalog.n_sigma * np.sqrt(np.maximum(var, 0.0))
     forbid = None
     if sources is not None:
         src = np.asarray(sources).reshape(-1, 2)
@@ -361,7 +439,7 @@ def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | 
     free = valid.copy()
     result: dict[str, ToolMatch] = {}
     pending = list(range(len(catalog.tools)))
-    matches = {i: _best(catalog._models[i], P, D, catalog, forbid, free, previous.get(catalog.tools[i].name))
+    matches = {i: _best(catalog._models[i], P, D, tol, catalog, forbid, free, previous.get(catalog.tools[i].name))
                for i in pending}
     while pending:
         found = [i for i in pending if matches[i].found]
@@ -383,7 +461,7 @@ def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | 
                 if set(matches[i].index[matches[i].index >= 0]) == set(used) and matches[i].n_markers == m.n_markers:
                     # Another tool fits these very points as well (a twin definition).
                     result[m.tool] = m = dataclasses.replace(m, status=m.status | ToolStatus.AMBIGUOUS)
-                matches[i] = _best(catalog._models[i], P, D, catalog, forbid, free,
+                matches[i] = _best(catalog._models[i], P, D, tol, catalog, forbid, free,
                                    previous.get(catalog.tools[i].name))
     for i in pending:
         result[catalog.tools[i].name] = matches[i] if matches[i].found else _not_found(catalog.tools[i])

@@ -182,17 +182,20 @@ class StereoGeometry:
     rig : StereoRig
     P1, P2 : (3, 4) projection matrices for ideal pixel coordinates (see module docstring).
     F : (3, 3) fundamental matrix, ``x2^T F x1 = 0``, unit Frobenius norm.
+    R, T : (3, 3), (3,) the rig's ``p_cam2 = R p_cam1 + T`` (mm), kept as arrays.
     """
 
     rig: StereoRig
     P1: np.ndarray
     P2: np.ndarray
     F: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
 
     @classmethod
     def from_rig(cls, rig: StereoRig) -> "StereoGeometry":
         P1, P2 = projection_matrices(rig)
-        return cls(rig, P1, P2, fundamental_matrix(rig))
+        return cls(rig, P1, P2, fundamental_matrix(rig), rig.R, rig.T)
 
     def undistort(self, camera_index: int, uv_px) -> np.ndarray:
         """Detected pixels (..., 2) of camera ``camera_index`` (0 or 1) -> ideal pixels."""
@@ -296,17 +299,39 @@ def triangulation_jacobian(rig: StereoRig, uv1_px, uv2_px, method: str = "optima
     a, b = _points2("uv1_px", uv1_px), _points2("uv2_px", uv2_px)
     a, b = geo.undistort(0, a), geo.undistort(1, b)
     X = triangulate(geo.P1, geo.P2, a, b, method, F=geo.F) if points_mm is None else np.asarray(points_mm, float)
+    return _jacobian_from_ideal(geo, a, b, X, method)
+
+
+def _jacobian_from_ideal(geo: StereoGeometry, a: np.ndarray, b: np.ndarray, X: np.ndarray, method: str) -> np.ndarray:
+    """dX / d(detected pixels) (N, 3, 4) at ideal pixels ``a``, ``b`` and points ``X``."""
+    rig = geo.rig
     J1, z1 = _projection_jacobian(rig.camera1, np.eye(3), np.zeros(3), X)
-    J2, z2 = _projection_jacobian(rig.camera2, rig.R, rig.T, X)
+    J2, z2 = _projection_jacobian(rig.camera2, geo.R, geo.T, X)
     J = np.concatenate([J1, J2], axis=1)                                   # (N, 4, 3)
     w = np.ones((len(X), 4)) if method == "optimal" else np.repeat(np.stack([z1, z2], 1) ** 2, 2, axis=1)
     w = w / w.max(axis=1, keepdims=True)
     JtW = np.swapaxes(J, 1, 2) * w[:, None, :]                              # (N, 3, 4)
     G = np.linalg.solve(JtW @ J, JtW)                                       # d X / d ideal pixels
+    if not (rig.camera1.has_distortion or rig.camera2.has_distortion):
+        return G
     A = np.zeros((len(X), 4, 4))                                            # d ideal / d detected
     A[:, :2, :2] = np.linalg.inv(_distortion_jacobian(rig.camera1, a))
     A[:, 2:, 2:] = np.linalg.inv(_distortion_jacobian(rig.camera2, b))
     return G @ A
+
+
+def _propagate(M: np.ndarray, cov_uv1, cov_uv2) -> np.ndarray:
+    n = M.shape[0]
+    S = np.zeros((n, 4, 4))
+    for sl, name, cov in ((slice(0, 2), "cov_uv1", cov_uv1), (slice(2, 4), "cov_uv2", cov_uv2)):
+        c = np.asarray(cov, dtype=np.float64)
+        if c.shape not in ((2, 2), (n, 2, 2)):
+            raise TriangulationError(f"{name} must be (2, 2) or ({n}, 2, 2) px^2, got shape {c.shape}")
+        if not np.all(np.isfinite(c)):
+            raise TriangulationError(f"{name} must be finite")
+        S[:, sl, sl] = c
+    C = M @ S @ np.swapaxes(M, 1, 2)
+    return 0.5 * (C + np.swapaxes(C, 1, 2))
 
 
 def triangulation_covariance(rig: StereoRig, uv1_px, uv2_px, cov_uv1, cov_uv2, method: str = "optimal") -> np.ndarray:
@@ -338,15 +363,4 @@ def triangulation_covariance(rig: StereoRig, uv1_px, uv2_px, cov_uv1, cov_uv2, m
     >>> bool(C[0, 2, 2] > 10 * C[0, 0, 0])   # depth is the weak direction
     True
     """
-    M = triangulation_jacobian(rig, uv1_px, uv2_px, method)
-    n = M.shape[0]
-    S = np.zeros((n, 4, 4))
-    for sl, name, cov in ((slice(0, 2), "cov_uv1", cov_uv1), (slice(2, 4), "cov_uv2", cov_uv2)):
-        c = np.asarray(cov, dtype=np.float64)
-        if c.shape not in ((2, 2), (n, 2, 2)):
-            raise TriangulationError(f"{name} must be (2, 2) or ({n}, 2, 2) px^2, got shape {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise TriangulationError(f"{name} must be finite")
-        S[:, sl, sl] = c
-    C = M @ S @ np.swapaxes(M, 1, 2)
-    return 0.5 * (C + np.swapaxes(C, 1, 2))
+    return _propagate(triangulation_jacobian(rig, uv1_px, uv2_px, method), cov_uv1, cov_uv2)

@@ -161,8 +161,6 @@ def test_covariance_widens_the_tolerance_along_the_uncertain_direction():
     assert identify(P_noisy, cat)["asym"].n_markers < 4               # 5 mm off one distance
     m = identify(P_noisy, cat, covariance=C)
     np.testing.assert_array_equal(m["asym"].index, [0, 1, 2, 3])
-    # Across the line of sight the covariance gives no such room: 5 mm off in x is rejected.
-    P_x = P + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
-    R2 = Rotation.from_rotvec([0.0, 0.0, 0.0]).as_matrix()
-    P_x = ASYM.markers @ R2.T + [0.0, 0.0, 2400.0] + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
+    # Facing the cameras, the same 5 mm now lie across the line of sight: no such room.
+    P_x = ASYM.markers + [0.0, 0.0, 2400.0] + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
     assert identify(P_x, cat, covariance=C)["asym"].n_markers < 4
