@@ -59,23 +59,16 @@ def fundamental_matrix(rig: StereoRig) -> np.ndarray:
 def undistort_points(camera: Camera, uv_px) -> np.ndarray:
     """Detected pixels (..., 2) -> ideal (undistorted) pixel coordinates (..., 2).
 
-    OpenCV's iterative undistortion (``cv2.undistortPoints`` with ``P = K``) run to
-    convergence: its default stops after 5 iterations, which leaves a visible error towards the
-    image corners. NaN stays NaN. Without distortion the input is returned unchanged (float64).
+    A thin layer over :meth:`Camera.undistort_pixels` (exact to rounding), re-expressed with the
+    camera's ``K``. NaN stays NaN. Without distortion the input is returned unchanged (float64).
     """
     uv = np.asarray(uv_px, dtype=np.float64)
     if uv.shape[-1:] != (2,):
         raise TriangulationError(f"image points must have shape (..., 2), got {uv.shape}")
     if not camera.has_distortion or uv.size == 0:
         return uv.copy()
-    import cv2
-
-    # Camera.undistort_pixels calls cv2.undistortPointsIter, which OpenCV 5 no longer has; the
-    # same solver is cv2.undistortPoints with criteria.
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-    K = camera.K
-    out = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, camera.D, P=K, criteria=crit)
-    return out.reshape(uv.shape)
+    xy = camera.undistort_pixels(uv)
+    return np.stack([camera.fx_px * xy[..., 0] + camera.cx_px, camera.fy_px * xy[..., 1] + camera.cy_px], axis=-1)
 
 
 def triangulate(P1, P2, uv1, uv2, method: str = "dlt", F=None) -> np.ndarray:
@@ -243,20 +236,11 @@ def triangulate_rig(rig: StereoRig, uv1_px, uv2_px, method: str = "dlt") -> Tria
 
 def _distortion_jacobian(camera: Camera, uv_ideal: np.ndarray) -> np.ndarray:
     """d(detected pixel) / d(ideal pixel), (..., 2, 2), at ideal pixel coordinates."""
-    x = (uv_ideal[..., 0] - camera.cx_px) / camera.fx_px
-    y = (uv_ideal[..., 1] - camera.cy_px) / camera.fy_px
-    k1, k2, p1, p2, k3 = camera.D
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    dr = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)           # d radial / d r2
-    j = np.empty(uv_ideal.shape[:-1] + (2, 2))
-    j[..., 0, 0] = radial + 2.0 * x * x * dr + 2.0 * p1 * y + 6.0 * p2 * x
-    j[..., 0, 1] = 2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y
-    j[..., 1, 0] = 2.0 * x * y * dr + 2.0 * p1 * x + 2.0 * p2 * y
-    j[..., 1, 1] = radial + 2.0 * y * y * dr + 6.0 * p1 * y + 2.0 * p2 * x
-    # Chain rule through the normalisation: scale rows by f and columns by 1/f.
+    xy = np.stack([(uv_ideal[..., 0] - camera.cx_px) / camera.fx_px,
+                   (uv_ideal[..., 1] - camera.cy_px) / camera.fy_px], axis=-1)
+    # Chain rule through the normalisation: rows scale by f, columns by 1/f.
     f = np.array([camera.fx_px, camera.fy_px])
-    return j * f[:, None] / f[None, :]
+    return camera.distortion_jacobian(xy) * f[:, None] / f[None, :]
 
 
 def _projection_jacobian(camera: Camera, R: np.ndarray, t: np.ndarray, X: np.ndarray):
