@@ -80,12 +80,16 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     return value
 
 
+def _num(v) -> str:
+    return str(int(v)) if isinstance(v, (int, np.integer)) else f"{v:g}"
+
+
 def _range_text(lo, hi, lo_open, hi_open, unit) -> str:
     u = f" {unit}" if unit else ""
     if lo is not None and hi is not None:
-        return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{u}"
+        return f" in {'(' if lo_open else '['}{_num(lo)}, {_num(hi)}{')' if hi_open else ']'}{u}"
     if lo is not None:
-        return f" {'>' if lo_open else '>='} {lo:g}{u}"
+        return f" {'>' if lo_open else '>='} {_num(lo)}{u}"
     if hi is not None:
-        return f" {'<' if hi_open else '<='} {hi:g}{u}"
+        return f" {'<' if hi_open else '<='} {_num(hi)}{u}"
     return ""
