@@ -1,0 +1,86 @@
+"""Candidate regions: where, in a mostly dark frame, anything rises above the level.
+
+Labelling the whole frame (``cv2.connectedComponentsWithStats``) costs about 6 ms at 1280 x 1024
+on one core, almost all of it spent on empty pixels. A row-maximum pass (about 0.06 ms) finds
+the bands of rows that hold bright pixels, a column maximum over each band splits it into boxes,
+and the boxes are packed side by side into one small mosaic that is labelled once. A box is
+separated from every other by at least one row or column with nothing above the level, so no
+8-connected component is cut, and each box is grown by one pixel so that the ring the weighted
+centroid reads around a blob is inside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Beyond these the frame is not sparse (a low threshold in noise, a saturated frame): label it
+# whole, which is then cheaper than packing.
+_MAX_BOXES = 2000
+_MAX_FILL = 0.25
+
+
+@dataclass
+class Mosaic:
+    """Boxes of an image packed side by side, one column of padding between them.
+
+    ``image`` is the packed pixels (or the whole image, when ``whole``); ``valid`` marks packed
+    pixels (None when whole); ``x_off[col]`` and ``y_off[col]`` add to a mosaic (col, row) to give
+    image coordinates.
+    """
+
+    image: np.ndarray
+    valid: np.ndarray | None
+    x_off: np.ndarray
+    y_off: np.ndarray
+    whole: bool
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Runs of True along the last axis of a (K, N) mask: (row, start, exclusive end) each."""
+    k, n = mask.shape
+    pad = np.zeros((k, n + 2), np.int8)
+    pad[:, 1:-1] = mask
+    d = np.diff(pad, axis=1)
+    row, start = np.nonzero(d == 1)
+    end = np.nonzero(d == -1)[1]  # row-major order pairs every end with its start
+    return row, start, end
+
+
+def candidate_boxes(image: np.ndarray, level: float, row_max: np.ndarray | None = None) -> np.ndarray:
+    """(K, 4) boxes ``y0, y1, x0, x1`` (half-open, grown by one pixel, clipped) that hold every
+    pixel strictly above ``level``; ``row_max`` is ``image.max(axis=1)`` if already known."""
+    h, w = image.shape
+    if row_max is None:
+        row_max = image.max(axis=1)
+    _, r0, r1 = _runs((row_max > level)[None, :])
+    if r0.size == 0:
+        return np.zeros((0, 4), np.int64)
+    # Column maxima band by band: a few thin slices, far cheaper than one reduceat over the frame.
+    colmax = np.stack([image[a:b].max(axis=0) for a, b in zip(r0.tolist(), r1.tolist())])
+    band, c0, c1 = _runs(colmax > level)
+    return np.stack([np.maximum(r0[band] - 1, 0), np.minimum(r1[band] + 1, h),
+                     np.maximum(c0 - 1, 0), np.minimum(c1 + 1, w)], axis=-1).astype(np.int64)
+
+
+def pack(image: np.ndarray, boxes: np.ndarray) -> Mosaic:
+    """Pack ``boxes`` of ``image`` into a mosaic (or take the image whole when that is cheaper)."""
+    h, w = image.shape
+    heights = boxes[:, 1] - boxes[:, 0]
+    widths = boxes[:, 3] - boxes[:, 2]
+    if boxes.shape[0] > _MAX_BOXES or (heights * widths).sum() > _MAX_FILL * h * w:
+        return Mosaic(image, None, np.zeros(w, np.int64), np.zeros(w, np.int64), True)
+    starts = np.concatenate([[0], np.cumsum(widths + 1)[:-1]])
+    wm = int(starts[-1] + widths[-1])
+    hm = int(heights.max())
+    mosaic = np.zeros((hm, wm), image.dtype)
+    valid = np.zeros((hm, wm), bool)
+    x_off = np.zeros(wm, np.int64)
+    y_off = np.zeros(wm, np.int64)
+    for (y0, y1, x0, x1), c in zip(boxes.tolist(), starts.tolist()):
+        mosaic[: y1 - y0, c:c + x1 - x0] = image[y0:y1, x0:x1]
+        valid[: y1 - y0, c:c + x1 - x0] = True
+        x_off[c:c + x1 - x0] = x0 - c
+        y_off[c:c + x1 - x0] = y0
+    return Mosaic(mosaic, valid, x_off, y_off, False)

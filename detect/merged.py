@@ -1,0 +1,84 @@
+"""Shape tests on a blob's intensity moments: circularity, and whether it is one sphere.
+
+The criterion for ``MERGED``. A single sphere's silhouette is an exact ellipse whose shape is
+known from where it lies in the image: its major axis is radial (from the principal point) and its
+axis ratio is ``b / a = sqrt(1 - t^2) / sqrt(1 + rho^2 - t^2)``, nearly ``cos`` of the off-axis
+angle (:mod:`tracksynth.detect.sphere`). The intensity moments of any radially symmetric marker
+profile (flat, cosine, saturated) seen that way have the same shape. So the blob's moment
+covariance ``S`` is whitened by the predicted one ``E`` (``E^-1/2 S E^-1/2``) and the square root
+of the ratio of its eigenvalues, the *whitened axis ratio*, is 1 for one sphere at any sub-pixel
+position, up to the pixel sampling error, and smaller for two overlapping spheres, which are
+elongated along the line between their centres: about ``r / sqrt(r^2 + d^2)`` for two discs of
+radius ``r`` at separation ``d``. Without a camera the prediction is a circle.
+
+Sampling error, measured on exact box-sampled discs at random sub-pixel positions: the ratio of a
+single disc stays above 0.91 for radius 1.5 px, 0.95 for 2 px and 0.98 for 3 px, while a pair is
+below 0.88 from ``d = 0.4 r`` and below 0.85 from ``d = r / 2`` for any radius from 1.5 px; hence
+the default threshold of 0.9. Two markers closer than about a third of a radius are
+indistinguishable from one by shape (their merged centroid is then within ``r / 6`` of each), a
+limit of the image, not of the test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tracksynth.scene import Camera
+
+from ._camera import undistort_pixels
+from .sphere import _jacobian, silhouette_shape, t_squared_from_area
+
+#: Variance of the box filter of one pixel, px^2: the moments of a box-sampled image exceed the
+#: continuous shape's by this much on each axis (sum over pixel centres ~ integral of the
+#: box-filtered image).
+PIXEL_VARIANCE = 1.0 / 12.0
+_MIN_VARIANCE = 1e-6
+
+
+def continuous_covariance(cxx, cyy, cxy) -> np.ndarray:
+    """(..., 2, 2) covariance of the continuous shape from pixel-centre moments (px^2), with the
+    pixel's own variance removed and the result kept positive definite."""
+    cxx, cyy, cxy = (np.asarray(a, dtype=float) for a in (cxx, cyy, cxy))
+    cov = np.stack([np.stack([cxx - PIXEL_VARIANCE, cxy], -1), np.stack([cxy, cyy - PIXEL_VARIANCE], -1)], -2)
+    cov = np.nan_to_num(cov, nan=0.0)
+    tr = cov[..., 0, 0] + cov[..., 1, 1]
+    det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] ** 2
+    low = tr / 2.0 - np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    bad = low < _MIN_VARIANCE
+    if np.any(bad):  # blobs under a pixel across: clamp the small eigenvalue
+        lam, vec = np.linalg.eigh(cov[bad])
+        lam = np.maximum(lam, _MIN_VARIANCE)
+        cov[bad] = (vec * lam[..., None, :]) @ np.swapaxes(vec, -1, -2)
+    return cov
+
+
+def axis_ratio(cov: np.ndarray, expected: np.ndarray | None = None) -> np.ndarray:
+    """Minor/major axis ratio of the moment ellipse ``cov`` (..., 2, 2), in [0, 1]; with
+    ``expected`` (..., 2, 2), of ``expected^-1/2 cov expected^-1/2`` (only its shape matters)."""
+    m = cov if expected is None else np.linalg.solve(expected, cov)
+    tr = m[..., 0, 0] + m[..., 1, 1]
+    det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    lo, hi = tr / 2.0 - disc, tr / 2.0 + disc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.clip(lo / hi, 0.0, 1.0))
+
+
+def expected_covariance(uv_px: np.ndarray, camera: Camera, area_px: np.ndarray | None = None) -> np.ndarray:
+    """(N, 2, 2) moment covariance, in pixels, of a sphere's silhouette centred at ``uv_px``
+    (N, 2); scaled to ``area_px`` when given (the shape is all that :func:`axis_ratio` uses)."""
+    uv = np.atleast_2d(np.asarray(uv_px, dtype=float))
+    pe = undistort_pixels(camera, uv)
+    jac = _jacobian(camera, pe)
+    if area_px is None:
+        t2 = np.full(uv.shape[0], 1e-6)
+    else:
+        t2 = t_squared_from_area(pe, np.asarray(area_px, dtype=float) / np.abs(np.linalg.det(jac)))
+        t2 = np.where(np.isfinite(t2) & (t2 > 0), t2, 1e-6)
+    ell = silhouette_shape(pe, t2)
+    a, b = ell.semi_axes[..., 0], ell.semi_axes[..., 1]
+    c, s = np.cos(ell.angle_rad), np.sin(ell.angle_rad)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    # A filled ellipse of semi-axes a, b has second moments a^2 / 4 and b^2 / 4.
+    cov_n = (rot * (np.stack([a * a, b * b], -1) / 4.0)[..., None, :]) @ np.swapaxes(rot, -1, -2)
+    return jac @ cov_n @ np.swapaxes(jac, -1, -2)

@@ -1,0 +1,235 @@
+"""The image of a marker sphere, and the correction of the sphere-projection bias.
+
+The centre of a sphere's silhouette is not the projection of the sphere's centre; a centroid
+estimates the former and triangulation wants the latter.
+
+Derivation (camera frame, normalised image plane ``z = 1``, ``p = (x, y)``). The rays ``X``
+that touch a sphere of centre ``C`` and radius ``r`` form the cone
+``(X . C)^2 = |X|^2 (|C|^2 - r^2)``; with ``X = (p, 1)`` this is the conic ``X^T Q X = 0``,
+``Q = C C^T - (|C|^2 - r^2) I``. Write ``Q = [[A, q], [q^T, k]]`` with ``c = (C_x, C_y)``:
+``A = c c^T - (|C|^2 - r^2) I_2``, ``q = C_z c``, ``k = r^2 - |c|^2``. ``A`` has the eigenvalue
+``r^2 - C_z^2`` along ``c`` and ``r^2 - |C|^2`` across it, both negative when the sphere is wholly
+in front of the camera (``C_z > r``), so the silhouette is an ellipse, with
+
+- centre ``p_e = -A^{-1} q = (c / C_z) / (1 - t^2)``, ``t = r / C_z``;
+- semi-axes, along the radial direction ``a = r sqrt(|C|^2 - r^2) / (C_z^2 - r^2)`` and across it
+  ``b = r / sqrt(C_z^2 - r^2)``.
+
+So the silhouette's centre is the projected centre ``p_c = c / C_z`` pushed away from the
+principal point by the factor ``1 / (1 - t^2)``: exactly radial, by ``|p_c| t^2 / (1 - t^2)``,
+zero on the optical axis, growing with the off-axis distance and with the marker's angular size.
+The inverse is ``p_c = (1 - t^2) p_e``.
+
+``t`` needs no marker radius: it follows from the silhouette's size. With ``rho_c = |p_c|``,
+``b^2 = t^2 / (1 - t^2)`` and ``a / b = sqrt(1 + rho_c^2 - t^2) / sqrt(1 - t^2)``, so the area is
+``pi a b = pi t^2 sqrt(1 + rho_c^2 - t^2) / (1 - t^2)^(3/2)``, which :func:`t_squared_from_area`
+solves by fixed-point iteration (a contraction for any marker smaller than a tenth of the field).
+Given a depth estimate instead, ``t = r / C_z``.
+
+With lens distortion the correction works in undistorted normalised coordinates. The distorted
+silhouette is the image of the ellipse under the distortion map, whose area centroid differs from
+the image of the ellipse's centre at second order in the blob's size (the curvature of the map);
+:func:`correct_sphere_bias` removes that term too, by the centroid (shoelace formula) of the
+distorted ellipse boundary.
+
+The correction assumes the centroid estimates the silhouette's area centre, which holds for a
+marker of uniform radiance (the ideal retro-reflector, the renderer's ``flat`` profile) and for any
+centroider on a shape with a centre of symmetry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracksynth.scene import Camera
+
+from ._camera import undistort_pixels
+from .errors import DetectError
+
+
+@dataclass(frozen=True)
+class SilhouetteEllipse:
+    """An ellipse in normalised image coordinates, batched over leading axes.
+
+    Attributes
+    ----------
+    centre : (..., 2)
+    semi_axes : (..., 2)
+        ``(a, b)``: along ``angle_rad`` (the radial direction, the major axis) and across it.
+    angle_rad : (...,)
+        Direction of ``a`` from the +x axis towards +y.
+    """
+
+    centre: np.ndarray
+    semi_axes: np.ndarray
+    angle_rad: np.ndarray
+
+    def boundary(self, n: int = 256) -> np.ndarray:
+        """(..., n, 2) points on the ellipse, counter-clockwise in (x, y)."""
+        s = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+        ca, sa = np.cos(self.angle_rad)[..., None], np.sin(self.angle_rad)[..., None]
+        a, b = self.semi_axes[..., 0:1], self.semi_axes[..., 1:2]
+        x = a * np.cos(s) * ca - b * np.sin(s) * sa
+        y = a * np.cos(s) * sa + b * np.sin(s) * ca
+        return self.centre[..., None, :] + np.stack([x, y], axis=-1)
+
+    @property
+    def area(self) -> np.ndarray:
+        return np.pi * self.semi_axes[..., 0] * self.semi_axes[..., 1]
+
+
+def silhouette_conic(centre_mm, radius_mm) -> np.ndarray:
+    """(..., 3, 3) conic ``Q`` of the silhouette: ``X^T Q X = 0`` for ``X = (x, y, 1)`` in
+    normalised coordinates, ``X^T Q X > 0`` inside."""
+    C = np.asarray(centre_mm, dtype=float)
+    r = np.asarray(radius_mm, dtype=float)
+    eye = np.eye(3)
+    return C[..., :, None] * C[..., None, :] - ((C * C).sum(-1) - r * r)[..., None, None] * eye
+
+
+def silhouette_ellipse(centre_mm, radius_mm) -> SilhouetteEllipse:
+    """The exact silhouette of spheres (camera frame, mm) in normalised coordinates, from the
+    conic (general centre and axes of ``X^T Q X = 0``), batched over leading axes.
+
+    Raises
+    ------
+    DetectError
+        If a sphere is not wholly in front of the camera (``C_z <= r``): its silhouette is no
+        ellipse.
+    """
+    C = np.asarray(centre_mm, dtype=float)
+    r = np.asarray(radius_mm, dtype=float)
+    if np.any(C[..., 2] <= r):
+        raise DetectError("silhouette_ellipse needs every sphere wholly in front of the camera (z > radius)")
+    Q = silhouette_conic(C, r)
+    A, q, k = Q[..., :2, :2], Q[..., :2, 2], Q[..., 2, 2]
+    p0 = -np.linalg.solve(A, q[..., None])[..., 0]
+    m = k + (q * p0).sum(-1)  # k - q^T A^-1 q
+    lam, vec = np.linalg.eigh(-A)  # ascending: lam[..., 0] is the radial (smaller) one
+    axes = np.sqrt(m[..., None] / lam)
+    angle = np.arctan2(vec[..., 1, 0], vec[..., 0, 0])
+    return SilhouetteEllipse(centre=p0, semi_axes=axes, angle_rad=angle)
+
+
+def silhouette_shape(centre_xy, t_squared) -> SilhouetteEllipse:
+    """The silhouette ellipse of a sphere from its silhouette centre ``p_e`` (..., 2, normalised)
+    and ``t^2 = (r / C_z)^2`` (...,), by the closed forms of the module docstring."""
+    pe = np.asarray(centre_xy, dtype=float)
+    t2 = np.asarray(t_squared, dtype=float)
+    rho_e = np.hypot(pe[..., 0], pe[..., 1])
+    rho_c = rho_e * (1.0 - t2)
+    b = np.sqrt(t2 / (1.0 - t2))
+    a = b * np.sqrt((1.0 + rho_c * rho_c - t2) / (1.0 - t2))
+    angle = np.arctan2(pe[..., 1], pe[..., 0])
+    return SilhouetteEllipse(centre=pe, semi_axes=np.stack([a, b], axis=-1), angle_rad=angle)
+
+
+def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
+    """Solve ``pi t^2 sqrt(1 + rho_c^2 - t^2) / (1 - t^2)^(3/2) = area_n`` for ``t^2``.
+
+    Parameters
+    ----------
+    centre_xy : (..., 2)
+        Silhouette centre ``p_e`` in normalised coordinates (``rho_c = |p_e| (1 - t^2)``).
+    area_n : (...,)
+        Silhouette area in normalised units (pixel area divided by the local Jacobian
+        determinant of the pixel map).
+
+    Returns
+    -------
+    (...,) ``t^2``, NaN where no sphere has such a silhouette or the iteration did not settle.
+    """
+    pe = np.asarray(centre_xy, dtype=float)
+    an = np.asarray(area_n, dtype=float) / np.pi
+    rho_e2 = (pe * pe).sum(-1)
+    t2 = np.zeros(np.broadcast_shapes(an.shape, rho_e2.shape))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(iterations):
+            one = 1.0 - t2
+            t2 = an * one ** 1.5 / np.sqrt(1.0 + rho_e2 * one * one - t2)
+        one = 1.0 - t2
+        resid = t2 * np.sqrt(1.0 + rho_e2 * one * one - t2) / one ** 1.5 - an
+        bad = ~(np.isfinite(t2) & (t2 >= 0) & (t2 < 0.5) & (np.abs(resid) <= 1e-9 * np.maximum(an, 1e-300)))
+    return np.where(bad | ~(an >= 0), np.nan, t2)
+
+
+def _jacobian(camera: Camera, xy: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """(..., 2, 2) d(pixels)/d(normalised) by central differences (exact for K alone)."""
+    ex = np.array([h, 0.0])
+    ey = np.array([0.0, h])
+    du = (camera.normalised_to_pixels(xy + ex) - camera.normalised_to_pixels(xy - ex)) / (2 * h)
+    dv = (camera.normalised_to_pixels(xy + ey) - camera.normalised_to_pixels(xy - ey)) / (2 * h)
+    return np.stack([du, dv], axis=-1)
+
+
+def _polygon_centroid(pts: np.ndarray) -> np.ndarray:
+    """(..., n, 2) closed polygon -> (..., 2) area centroid (shoelace formula)."""
+    x, y = pts[..., 0], pts[..., 1]
+    xn, yn = np.roll(x, -1, axis=-1), np.roll(y, -1, axis=-1)
+    cross = x * yn - xn * y
+    area = cross.sum(-1) / 2.0
+    cx = ((x + xn) * cross).sum(-1) / (6.0 * area)
+    cy = ((y + yn) * cross).sum(-1) / (6.0 * area)
+    return np.stack([cx, cy], axis=-1)
+
+
+def correct_sphere_bias(uv_px, camera: Camera, *, area_px=None, depth_mm=None, radius_mm=None,
+                        boundary_points: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """Move silhouette centroids to the projections of the sphere centres.
+
+    Parameters
+    ----------
+    uv_px : (N, 2)
+        Centroids (silhouette area centres) in pixels, OpenCV convention.
+    camera : Camera
+        Intrinsics and distortion of the image.
+    area_px : (N,), optional
+        Silhouette areas in pixels; they give ``t^2 = (r / z)^2`` with no marker radius.
+    depth_mm, radius_mm : (N,) and float, optional
+        Instead of ``area_px``: the sphere centres' depths (camera z) and the marker radius,
+        ``t = radius / depth``.
+    boundary_points : int
+        Points on the ellipse boundary for the second-order distortion term.
+
+    Returns
+    -------
+    uv : (N, 2)
+        Estimated projections of the sphere centres, pixels.
+    ok : (N,) bool
+        False where no correction was possible (size inconsistent with a sphere, NaN input);
+        those rows are returned unchanged.
+    """
+    uv = np.atleast_2d(np.asarray(uv_px, dtype=float))
+    n = uv.shape[0]
+    if (area_px is None) == (depth_mm is None):
+        raise DetectError("correct_sphere_bias needs exactly one of area_px or depth_mm")
+    if n == 0:
+        return uv.copy(), np.zeros(0, bool)
+    pe = undistort_pixels(camera, uv)
+    if depth_mm is not None:
+        if radius_mm is None:
+            raise DetectError("correct_sphere_bias with depth_mm needs radius_mm")
+        z = np.broadcast_to(np.asarray(depth_mm, dtype=float), (n,))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t2 = np.where(z > float(radius_mm), (float(radius_mm) / z) ** 2, np.nan)
+    else:
+        a_px = np.broadcast_to(np.asarray(area_px, dtype=float), (n,))
+        det = np.abs(np.linalg.det(_jacobian(camera, pe)))
+        t2 = t_squared_from_area(pe, a_px / det)
+    ok = np.isfinite(t2) & np.all(np.isfinite(pe), axis=-1)
+    t2 = np.where(ok, t2, 0.0)
+    pe = np.where(ok[:, None], pe, 0.0)
+    if camera.has_distortion:
+        # The distorted silhouette's centroid is not the image of the ellipse's centre: find the
+        # ellipse whose distorted image has the measured centroid (two fixed-point steps; the
+        # term is second order in the blob size, so the second step changes it to fourth order).
+        for _ in range(2):
+            ell = silhouette_shape(pe, t2)
+            g = _polygon_centroid(camera.normalised_to_pixels(ell.boundary(boundary_points)))
+            delta = g - camera.normalised_to_pixels(pe)
+            pe = undistort_pixels(camera, np.where(ok[:, None], uv - delta, 0.0))
+    pc = pe * (1.0 - t2)[:, None]
+    out = camera.normalised_to_pixels(pc)
+    return np.where(ok[:, None], out, uv), ok
