@@ -119,23 +119,34 @@ def polygon_centroid(poly: np.ndarray) -> tuple[np.ndarray, float]:
     return np.array([cx, cy]), abs(area)
 
 
-def pass_offsets(n: int, supersampling: int) -> np.ndarray:
-    """(n, 2) sub-pixel offsets of the sample grid, one per pass, inside one supersample cell.
-
-    A centred rank-1 lattice: x = (j + 1/2)/n and y = frac(g (j + 1/2)/n), g the integer nearest
-    n/phi that is coprime to 2n. Both coordinates are stratified (n distinct levels), so n passes
-    of an s x s grid give n s^2 distinct samples per pixel, and the set is symmetric about the
-    pixel centre, so it adds no bias to the centroid of a symmetric spot (a plain lattice
-    pairs x and y offsets unevenly and shifts centroids by several thousandths of a pixel).
-    One pass has offset 0, the plain grid.
-    """
+def lattice(n: int) -> np.ndarray:
+    """(n, 2) centred rank-1 lattice in [0, 1)^2 - 1/2: x = (j + 1/2)/n, y = frac(g (j + 1/2)/n)
+    with g the integer nearest n/phi coprime to 2n. Both coordinates take n distinct, evenly
+    spaced levels and the set is symmetric about 0 (so its mean is exactly 0)."""
     j = np.arange(n)
     g = max(1, round(n / 1.6180339887498949))
     while math.gcd(g, 2 * n) != 1:
         g += 1
-    x = (j + 0.5) / n
-    y = np.mod(g * (j + 0.5) / n, 1.0)
-    return (np.stack([x, y], axis=1) - 0.5) / supersampling
+    return np.stack([(j + 0.5) / n, np.mod(g * (j + 0.5) / n, 1.0)], axis=1) - 0.5
+
+
+def pass_offsets(n: int, supersampling: int) -> np.ndarray:
+    """(n, 2) sub-pixel offsets of the sample grid for the n instants of an exposure, inside one
+    supersample cell (output pixels).
+
+    Instants j and n-1-j share a point of a ``lattice(n // 2)`` (an odd middle instant gets 0),
+    so that n instants of an s x s grid sample each pixel at about n/2 s^2 distinct positions
+    whose mean is the pixel centre, *and* the offsets are uncorrelated with time: offsets that
+    drifted across the exposure (as any ordering of n distinct points does) would lengthen or
+    shorten every motion-blur streak by up to a supersample, 1-3% of its second moment.
+    """
+    out = np.zeros((n, 2))
+    half = n // 2
+    if half:
+        pts = lattice(half) / supersampling
+        out[:half] = pts
+        out[n - half:] = pts[::-1]
+    return out
 
 
 def merge_boxes(boxes: np.ndarray) -> list[np.ndarray]:
@@ -169,9 +180,9 @@ def clip_halfplane(poly: np.ndarray, axis: int, value: float) -> np.ndarray:
         return poly
     a, b = poly, np.roll(poly, -1, axis=0)
     ina, inb = a[:, axis] <= value, b[:, axis] <= value
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # parallel edges never cross
         t = (value - a[:, axis]) / (b[:, axis] - a[:, axis])
-    crossing = a + t[:, None] * (b - a)
+        crossing = a + t[:, None] * (b - a)
     # each edge a->b contributes a (if inside) and then its crossing point (if it crosses)
     pieces = np.stack([a, crossing], axis=1)
     return pieces[np.stack([ina, ina != inb], axis=1)]

@@ -32,9 +32,10 @@ class RenderSettings:
 
     ``supersampling`` point samples per pixel axis (an exact box filter over the pixel);
     ``time_samples`` instants per exposure (0 = chosen from the motion so that consecutive
-    instants move a marker by at most ``max_step_px``); every instant, and at least
-    ``min_passes`` of them, uses its own sub-pixel offset of the sample grid, so a static marker
-    is still integrated with ``min_passes`` x ``supersampling``^2 distinct samples per pixel.
+    instants move a marker by at most ``max_step_px``, and at least ``min_passes``); the
+    instants shift the sample grid by sub-pixel offsets (``render.geometry.pass_offsets``), so a
+    static marker is still integrated with about ``min_passes``/2 x ``supersampling``^2 distinct
+    samples per pixel.
     ``profile`` is the marker's radiance across its disc: ``flat`` (ideal retro-reflector) or
     ``cosine`` (cos(angle between normal and line of sight) ** ``profile_exponent``).
     """
@@ -43,7 +44,7 @@ class RenderSettings:
     time_samples: int = 0
     max_step_px: float = 0.25
     max_time_samples: int = 64
-    min_passes: int = 4
+    min_passes: int = 8
     profile: str = "flat"
     profile_exponent: float = 1.0
 
