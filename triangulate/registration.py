@@ -1,0 +1,556 @@
+"""Rigid paired-point registration, batched over leading axes.
+
+Convention: ``register(source, target)`` returns ``R, t`` with ``target ~= R @ source + t``, i.e.
+the transform ``T_target_source`` (for tool tracking: ``source`` the markers in the tool frame,
+``target`` their measurements in camera 1, result ``T_cam1_tool``). Residuals live in target
+coordinates, and so do the weights.
+
+Two problems are solved:
+
+- unweighted least squares, ``min sum_i |R x_i + t - y_i|^2``: the Arun / Umeyama minimiser, a
+  proper rotation (det = +1, never a reflection). It is computed in closed form by Horn's unit
+  quaternion method, which is proper by construction and needs no SVD sign fix (the largest
+  eigenvalue of Horn's 4x4 matrix is found by Newton's method on its characteristic quartic,
+  the eigenvector from the adjugate), then polished with Newton steps on the rotation. Tests check
+  it against the Umeyama SVD. Everything is written as element-wise arithmetic over the batch,
+  because LAPACK's per-matrix SVD is two orders of magnitude slower for millions of 3x3 problems.
+- anisotropically weighted least squares, ``min sum_i |W_i (R x_i + t - y_i)|^2`` with
+  ``W_i = Sigma_i^(-1/2)`` for FLE covariance ``Sigma_i``: iterative in the manner of
+  Balachandran & Fitzpatrick (2009): start from the unweighted solution, then linearise the
+  rotation and solve for the increment and the translation, until the increment is below ``tol``.
+  The increments are Newton steps (the exact second-order term is cheap here), or Gauss-Newton
+  steps where the Newton Hessian is not positive definite. When all ``W_i`` are equal the
+  translation decouples and each step needs only 3x3 moment matrices of the points, so the cost
+  per iteration does not grow with the number of fiducials.
+
+Nothing returns a silent garbage pose: every batch element carries a :class:`RegistrationStatus`,
+elements that are not ``OK`` get NaN in ``R``, ``t`` and ``fre``, and unbatched input with a bad
+status raises :class:`RegistrationError`.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracksynth.scene import TracksynthError
+
+__all__ = ["register", "fre", "Registration", "RegistrationStatus", "RegistrationError",
+           "DEGENERATE_RTOL"]
+
+#: A configuration is degenerate when the smallest curvature of the least-squares cost about its
+#: minimum is below this fraction of the largest (about a 3e-5 width-to-length ratio for a line of
+#: points): the rotation about the thin axis is then not determined by the data.
+DEGENERATE_RTOL = 1e-9
+
+# Batch elements are processed in chunks of this size: the element-wise arithmetic then works on
+# arrays that stay in cache, and memory does not grow with the batch.
+_CHUNK = 8192
+
+
+class RegistrationStatus(enum.IntEnum):
+    """Per-element outcome of :func:`register` (stored as int8)."""
+
+    OK = 0
+    TOO_FEW_POINTS = 1  #: fewer than 3 point pairs
+    DEGENERATE = 2  #: collinear or coincident points (or weights that leave the pose undetermined)
+    NON_FINITE = 3  #: NaN or inf in source, target or weights
+    NOT_CONVERGED = 4  #: the weighted iteration did not reach ``tol`` in ``max_iter`` steps
+
+
+_WHY = {
+    RegistrationStatus.TOO_FEW_POINTS: "fewer than 3 point pairs",
+    RegistrationStatus.DEGENERATE: "the points are collinear or coincident (or the weights leave the pose undetermined)",
+    RegistrationStatus.NON_FINITE: "source, target or weights contain NaN or inf",
+    RegistrationStatus.NOT_CONVERGED: "the weighted iteration did not converge",
+}
+
+
+class RegistrationError(TracksynthError):
+    """Registration input is malformed, or an unbatched registration has no valid solution."""
+
+
+@dataclass(frozen=True)
+class Registration:
+    """Result of :func:`register`, batched like the input.
+
+    Attributes
+    ----------
+    R : (..., 3, 3)
+        Rotation, ``target ~= R @ source + t``.
+    t : (..., 3)
+        Translation, in the units of the points.
+    fre : (...)
+        Fiducial registration error: RMS over the points of ``|R x_i + t - y_i|`` (unweighted,
+        in the units of the points, even for a weighted registration).
+    status : (...) int8
+        :class:`RegistrationStatus` codes; where not ``OK``, ``R``, ``t`` and ``fre`` are NaN.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    fre: np.ndarray
+    status: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(...) bool, True where ``status == OK``."""
+        return self.status == RegistrationStatus.OK
+
+    def apply(self, points) -> np.ndarray:
+        """Map source-frame ``points`` (..., K, 3) into the target frame: ``R @ p + t``."""
+        p = np.asarray(points, dtype=float)
+        return np.einsum("...ij,...kj->...ki", self.R, p) + self.t[..., None, :]
+
+
+def fre(R, t, source, target) -> np.ndarray:
+    """RMS residual ``sqrt(mean_i |R x_i + t - y_i|^2)``.
+
+    Parameters
+    ----------
+    R : (..., 3, 3)
+    t : (..., 3)
+    source, target : (..., N, 3)
+
+    Returns
+    -------
+    (...) float64, in the units of the points.
+    """
+    R = np.asarray(R, dtype=float)
+    res = (np.einsum("...ij,...nj->...ni", R, np.asarray(source, dtype=float))
+           + np.asarray(t, dtype=float)[..., None, :] - np.asarray(target, dtype=float))
+    return np.sqrt(np.mean(np.sum(res * res, axis=-1), axis=-1))
+
+
+def register(source, target, weights=None, *, max_iter: int = 100, tol: float = 1e-12) -> Registration:
+    """Rigid transform that best maps ``source`` onto ``target`` in the least-squares sense.
+
+    Parameters
+    ----------
+    source, target : (..., N, 3)
+        Corresponding points; leading axes broadcast against each other (a model ``(N, 3)``
+        against measurements ``(M, N, 3)`` is the usual case).
+    weights : None or (..., N, 3, 3)
+        ``None``: unweighted least squares. Otherwise per-point matrices ``W_i`` applied to the
+        residuals in target coordinates, ``W_i (R x_i + t - y_i)``, normally
+        ``W_i = Sigma_i^(-1/2)``. Broadcasts like the points, so ``(3, 3)`` or ``(1, 3, 3)``
+        means one ``W`` for every point (the fast path).
+    max_iter : int
+        Most Newton steps per element.
+    tol : float
+        Convergence when a step changes the rotation by less than ``tol`` rad and the translation
+        by less than ``tol`` times the RMS spread of the source points.
+
+    Returns
+    -------
+    Registration
+        ``R`` (..., 3, 3), ``t`` (..., 3), ``fre`` (...), ``status`` (...) int8.
+
+    Raises
+    ------
+    RegistrationError
+        For malformed shapes, and for unbatched input (no leading axes anywhere) whose status is
+        not ``OK``.
+
+    Examples
+    --------
+    >>> from scipy.spatial.transform import Rotation
+    >>> x = np.array([[35.5, 27, 0], [-35.5, 27, 0], [-35.5, -27, 0], [35.5, -27, 0]])
+    >>> R = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix()
+    >>> reg = register(x, x @ R.T + [1.0, 2.0, 1500.0])
+    >>> bool(np.allclose(reg.R, R)), int(reg.status)
+    (True, 0)
+    """
+    src = np.asarray(source, dtype=np.float64)
+    tgt = np.asarray(target, dtype=np.float64)
+    for name, a in (("source", src), ("target", tgt)):
+        if a.ndim < 2 or a.shape[-1] != 3:
+            raise RegistrationError(f"{name} must have shape (..., N, 3), got {a.shape}")
+    if src.shape[-2] != tgt.shape[-2]:
+        raise RegistrationError(f"source and target must hold the same number of points, "
+                                f"got {src.shape[-2]} and {tgt.shape[-2]}")
+    n = src.shape[-2]
+    W = None
+    if weights is not None:
+        W = np.asarray(weights, dtype=np.float64)
+        if W.ndim < 2 or W.shape[-2:] != (3, 3) or (W.ndim >= 3 and W.shape[-3] not in (1, n)):
+            raise RegistrationError(f"weights must have shape (..., N, 3, 3) with N = {n} (or 1), got {W.shape}")
+        if W.ndim == 2:
+            W = W[None]
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise RegistrationError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise RegistrationError(f"tol must be a positive number, got {tol!r}")
+    try:
+        batch = np.broadcast_shapes(src.shape[:-2], tgt.shape[:-2], () if W is None else W.shape[:-3])
+    except ValueError:
+        raise RegistrationError(f"leading axes do not broadcast: source {src.shape}, target {tgt.shape}"
+                                + ("" if W is None else f", weights {W.shape}")) from None
+    unbatched = len(batch) == 0
+    count = int(np.prod(batch))
+
+    R = np.full((count, 3, 3), np.nan)
+    t = np.full((count, 3), np.nan)
+    fre_ = np.full(count, np.nan)
+    status = np.zeros(count, dtype=np.int8)
+    if n < 3:
+        status[:] = RegistrationStatus.TOO_FEW_POINTS
+    elif count:
+        src_f = _flatten(src, batch, 2)
+        tgt_f = _flatten(tgt, batch, 2)
+        W_f = None if W is None else _flatten(W, batch, 3)
+        homogeneous = W_f is None or W_f.shape[1] == 1 or bool(np.all(W_f == W_f[:, :1]))
+        M_f = None
+        if W_f is not None:
+            Wu = W_f[:, :1] if homogeneous else W_f
+            with np.errstate(invalid="ignore", over="ignore"):  # non-finite W: flagged per element below
+                M_f = np.matmul(np.swapaxes(Wu, -1, -2), Wu)
+        for lo in range(0, count, _CHUNK):
+            sl = slice(lo, min(lo + _CHUNK, count))
+            out = _register_chunk(_take(src_f, sl), _take(tgt_f, sl), None if M_f is None else _take(M_f, sl),
+                                  homogeneous, max_iter, tol)
+            R[sl], t[sl], fre_[sl], status[sl] = out
+
+    bad = status != RegistrationStatus.OK
+    R[bad], t[bad], fre_[bad] = np.nan, np.nan, np.nan
+    if unbatched and bad[0]:
+        raise RegistrationError(f"registration failed: {_WHY[RegistrationStatus(int(status[0]))]}")
+    return Registration(R.reshape(batch + (3, 3)), t.reshape(batch + (3,)), fre_.reshape(batch),
+                        status.reshape(batch))
+
+
+def _flatten(a: np.ndarray, batch: tuple, core: int) -> np.ndarray:
+    """Leading axes -> one axis of length 1 (shared by all elements) or prod(batch)."""
+    lead = a.shape[:-core]
+    if int(np.prod(lead)) == 1:
+        return a.reshape((1,) + a.shape[-core:])
+    return np.broadcast_to(a, batch + a.shape[-core:]).reshape((-1,) + a.shape[-core:])
+
+
+def _take(a: np.ndarray, sl: slice) -> np.ndarray:
+    return a if a.shape[0] == 1 else a[sl]
+
+
+def _register_chunk(src, tgt, M, homogeneous, max_iter, tol):
+    """One chunk: ``src`` (1|b, N, 3), ``tgt`` (1|b, N, 3), ``M = W^T W`` (1|b, 1|N, 3, 3) or None."""
+    b = max(src.shape[0], tgt.shape[0], 1 if M is None else M.shape[0])
+    n = src.shape[1]
+    status = np.zeros(b, dtype=np.int8)
+
+    finite = np.isfinite(src).all(axis=(1, 2)) & np.isfinite(tgt).all(axis=(1, 2))
+    if M is not None:
+        finite = finite & np.isfinite(M).all(axis=(1, 2, 3))
+    finite = np.broadcast_to(finite, (b,))
+    if not finite.all():
+        # Replace bad elements by a harmless configuration so that the arithmetic below stays
+        # finite; their results are overwritten with NaN by the caller.
+        benign = np.zeros((n, 3))
+        benign[:3] = np.eye(3)
+        keep = finite[:, None, None]
+        src = np.where(keep, src, benign)
+        tgt = np.where(keep, tgt, benign)
+        if M is not None:
+            M = np.where(keep[..., None], M, np.eye(3))
+        status[~finite] = RegistrationStatus.NON_FINITE
+
+    xbar = src.mean(axis=1)
+    ybar = tgt.mean(axis=1)
+    xs = src - xbar[:, None]
+    ys = tgt - ybar[:, None]
+    # Work in units of the source's RMS spread so that tolerances are scale-free.
+    L = np.sqrt(np.mean(np.sum(xs * xs, axis=-1), axis=-1))
+    coincident = np.broadcast_to(~(L > 0), (b,))
+    L = np.where(L > 0, L, 1.0)
+    xs = xs / L[:, None, None]
+    ys = ys / L[:, None, None]
+
+    # Moments, as (3, 3, b) arrays ("structure of arrays": matrix indices first, batch last).
+    S = np.broadcast_to(_soa(np.matmul(np.swapaxes(xs, 1, 2), ys)), (3, 3, b))  # sum_i x_i y_i^T
+    Pxx = _soa(np.matmul(np.swapaxes(xs, 1, 2), xs))  # (3, 3, 1|b)
+    lam0 = np.broadcast_to(np.sum(np.linalg.norm(xs, axis=-1) * np.linalg.norm(ys, axis=-1), axis=-1), (b,))
+
+    R = _horn(S, lam0)
+    degenerate = coincident | ~_positive_definite(_rotation_hessian(_sym(_mm(R, S))))
+
+    if M is None or homogeneous:
+        Mh = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, 1)) if M is None else _soa(M[:, 0])
+        if M is not None:
+            degenerate |= ~_positive_definite(Mh) | ~_positive_definite(_hgn(Mh, _mm(_mm(R, Pxx), _T(R))))
+        R, converged = _newton_homogeneous(R, Pxx, S, Mh, max_iter, tol, skip=degenerate | ~finite)
+        tau = np.zeros((3, b))
+    else:
+        R, tau, converged, degen_w = _newton_general(R, xs, ys, M, max_iter, tol, skip=degenerate | ~finite)
+        degenerate |= degen_w
+
+    R_aos = np.ascontiguousarray(np.moveaxis(R, (0, 1), (1, 2)))
+    t = ybar + L[:, None] * tau.T - np.einsum("bij,bj->bi", R_aos, np.broadcast_to(xbar, (b, 3)))
+    status[finite & degenerate] = RegistrationStatus.DEGENERATE
+    status[finite & ~degenerate & ~converged] = RegistrationStatus.NOT_CONVERGED
+    return R_aos, t, fre(R_aos, t, src, tgt), status
+
+
+# ---------------------------------------------------------------------------------------------
+# Element-wise 3x3 and 4x4 algebra on (3, 3, ...) arrays: matrix indices first, batch last, so
+# every entry is a contiguous array and numpy's loops run over the batch.
+
+
+def _soa(a: np.ndarray) -> np.ndarray:
+    """(b, ..., 3, 3) -> (3, 3, b, ...) contiguous."""
+    return np.ascontiguousarray(np.moveaxis(a, (-2, -1), (0, 1)))
+
+
+def _mm(A, B):
+    return np.einsum("ij...,jk...->ik...", A, B)
+
+
+def _mv(A, v):
+    return np.einsum("ij...,j...->i...", A, v)
+
+
+def _T(A):
+    return A.swapaxes(0, 1)
+
+
+def _sym(A):
+    return 0.5 * (A + _T(A))
+
+
+def _tr(A):
+    return A[0, 0] + A[1, 1] + A[2, 2]
+
+
+def _eye_like(s):
+    """Identity times the array ``s`` (...) -> (3, 3, ...)."""
+    z = np.zeros_like(s)
+    return np.array([[s, z, z], [z, s, z], [z, z, s]])
+
+
+def _axial(C):
+    """Vector ``a`` with ``a . w = sum_bc eps_abc C_bc w_a``, i.e. ``C - C^T = [a]_x`` up to 2."""
+    return np.array([C[1, 2] - C[2, 1], C[2, 0] - C[0, 2], C[0, 1] - C[1, 0]])
+
+
+def _hgn(M, P):
+    """``sum_i [p_i]_x^T M [p_i]_x`` from the second moment ``P = sum_i p_i p_i^T`` (M, P symmetric)."""
+    trM, trP = _tr(M), _tr(P)
+    MP = _mm(M, P)
+    return _eye_like(trM * trP - _tr(MP)) - trM * P - trP * M + MP + _T(MP)
+
+
+def _rotation_hessian(K):
+    """Hessian of ``-tr(exp([w]_x) K)`` at w = 0 for symmetric K: ``tr(K) I - K``."""
+    return _eye_like(_tr(K)) - K
+
+
+def _positive_definite(H):
+    """Sylvester's criterion with a relative margin: ``H - DEGENERATE_RTOL tr(H) I`` is PD."""
+    A = H - _eye_like(DEGENERATE_RTOL * np.abs(_tr(H)))
+    m1 = A[0, 0]
+    m2 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return (m1 > 0) & (m2 > 0) & (_det3(A) > 0) & (_tr(H) > 0)
+
+
+def _det3(A):
+    return (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+            - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+            + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+
+
+def _adj3(A):
+    """Adjugate (transposed cofactor matrix) of (3, 3, ...)."""
+    c = lambda i, j: A[(i + 1) % 3, (j + 1) % 3] * A[(i + 2) % 3, (j + 2) % 3] - A[(i + 1) % 3, (j + 2) % 3] * A[(i + 2) % 3, (j + 1) % 3]  # noqa: E731
+    return np.array([[c(j, i) for j in range(3)] for i in range(3)])
+
+
+def _solve3(H, g):
+    """``H^-1 g`` by the adjugate, for H already known to be non-singular."""
+    det = _det3(H)
+    return _mv(_adj3(H), g) / np.where(det != 0, det, 1.0)
+
+
+def _rodrigues(w):
+    """Rotation matrices exp([w]_x) (3, 3, ...) from rotation vectors (3, ...)."""
+    th = np.sqrt(np.sum(w * w, axis=0))
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th * th / 6.0, np.sin(ths) / ths)
+    h = np.sin(0.5 * ths) / ths
+    bq = np.where(small, 0.5 - th * th / 24.0, 2.0 * h * h)  # (1 - cos th) / th^2 without cancellation
+    z = np.zeros_like(th)
+    K = np.array([[z, -w[2], w[1]], [w[2], z, -w[0]], [-w[1], w[0], z]])
+    KK = w[:, None] * w[None, :] - _eye_like(th * th)  # [w]_x^2 = w w^T - |w|^2 I
+    return _eye_like(np.ones_like(th)) + a * K + bq * KK
+
+
+def _cap(w, limit=1.0):
+    """Limit a rotation step to ``limit`` rad, so that a step taken far from the minimum cannot
+    jump past it; near the minimum the steps are tiny and this never acts."""
+    th = np.sqrt(np.sum(w * w, axis=0))
+    return w * np.where(th > limit, limit / np.where(th > 0, th, 1.0), 1.0)
+
+
+def _adj4(A):
+    """Adjugate and determinant of (4, 4, ...) by Laplace expansion in 2x2 minors of the first
+    two and the last two rows."""
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = A
+    s0, s1, s2 = a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03
+    s3, s4, s5 = a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03
+    c5, c4, c3 = a22 * a33 - a32 * a23, a21 * a33 - a31 * a23, a21 * a32 - a31 * a22
+    c2, c1, c0 = a20 * a33 - a30 * a23, a20 * a32 - a30 * a22, a20 * a31 - a30 * a21
+    det = s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
+    adj = np.array([
+        [a11 * c5 - a12 * c4 + a13 * c3, -a01 * c5 + a02 * c4 - a03 * c3,
+         a31 * s5 - a32 * s4 + a33 * s3, -a21 * s5 + a22 * s4 - a23 * s3],
+        [-a10 * c5 + a12 * c2 - a13 * c1, a00 * c5 - a02 * c2 + a03 * c1,
+         -a30 * s5 + a32 * s2 - a33 * s1, a20 * s5 - a22 * s2 + a23 * s1],
+        [a10 * c4 - a11 * c2 + a13 * c0, -a00 * c4 + a01 * c2 - a03 * c0,
+         a30 * s4 - a31 * s2 + a33 * s0, -a20 * s4 + a21 * s2 - a23 * s0],
+        [-a10 * c3 + a11 * c1 - a12 * c0, a00 * c3 - a01 * c1 + a02 * c0,
+         -a30 * s3 + a31 * s1 - a32 * s0, a20 * s3 - a21 * s1 + a22 * s0],
+    ])
+    return adj, det
+
+
+def _horn(S, lam0):
+    """Rotation maximising ``sum_i y_i . R x_i`` from ``S = sum_i x_i y_i^T`` (3, 3, b).
+
+    Horn (1987): the unit quaternion is the eigenvector of the largest eigenvalue of a symmetric,
+    traceless 4x4 matrix N. The eigenvalue comes from Newton's method on
+    ``det(N - l I) = l^4 + c2 l^2 + c1 l + c0`` started at ``lam0 = sum_i |x_i| |y_i|``, an upper
+    bound (Cauchy-Schwarz), from where Newton descends monotonically; the eigenvector is the
+    largest column of ``adj(N - l I)``, which is proportional to ``q q^T``.
+    """
+    (Sxx, Sxy, Sxz), (Syx, Syy, Syz), (Szx, Szy, Szz) = S
+    N = np.array([
+        [Sxx + Syy + Szz, Syz - Szy, Szx - Sxz, Sxy - Syx],
+        [Syz - Szy, Sxx - Syy - Szz, Sxy + Syx, Szx + Sxz],
+        [Szx - Sxz, Sxy + Syx, -Sxx + Syy - Szz, Syz + Szy],
+        [Sxy - Syx, Szx + Sxz, Syz + Szy, -Sxx - Syy + Szz],
+    ])
+    c2 = -2.0 * np.sum(S * S, axis=(0, 1))
+    c1 = -8.0 * _det3(S)
+    c0 = _adj4(N)[1]
+    lam = lam0.copy()
+    for _ in range(60):
+        p = ((lam * lam + c2) * lam + c1) * lam + c0
+        dp = (4.0 * lam * lam + 2.0 * c2) * lam + c1
+        step = p / np.where(dp > 0, dp, np.inf)
+        lam = lam - step
+        if not np.any(np.abs(step) > 1e-15 * np.maximum(lam0, 1e-300)):
+            break
+    A = N - lam * np.eye(4).reshape(4, 4, 1)
+    adj = _adj4(A)[0]
+    diag = np.abs(np.array([adj[k, k] for k in range(4)]))
+    k = np.argmax(diag, axis=0)
+    q = np.take_along_axis(adj, k[None, None, :], axis=1)[:, 0]  # column k of adj
+    nq = np.sqrt(np.sum(q * q, axis=0))
+    q = q / np.where(nq > 0, nq, 1.0)
+    q = np.where(nq > 0, q, np.array([1.0, 0.0, 0.0, 0.0])[:, None])
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _newton_hessian(H_gn, E):
+    """The Newton Hessian ``H_gn + sym(E) - tr(E) I`` (``E = sum_i M r_i p_i^T`` is the
+    second-order term of the rotation), or the Gauss-Newton one ``H_gn`` where the former is not
+    positive definite (far from a minimum). Returns the Hessian and where it is Newton's."""
+    H_n = H_gn + _sym(E) - _eye_like(_tr(E))
+    newton = _positive_definite(H_n)
+    return np.where(newton, H_n, H_gn), newton
+
+
+def _converged(step, prev, newton, tol):
+    """Converged when this step is below ``tol``, or when Newton is in its quadratic regime (a
+    Newton step, shrinking, below 1e-4) and the next step it predicts, ``step^2 (step / prev^2)``,
+    is below ``tol``: that saves the last iteration, which would only confirm convergence."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        predicted = step * (step / prev) ** 2
+    return (step <= tol) | (newton & (step < 1e-4) & (step < prev) & (predicted <= tol))
+
+
+def _newton_homogeneous(R, Pxx, S, M, max_iter, tol, skip):
+    """Minimise ``sum_i (R x_i - y_i)^T M (R x_i - y_i)`` over R for centred points, from the
+    moments ``Pxx = sum x x^T`` and ``S = sum x y^T``; translation is zero at the optimum."""
+    converged = skip.copy()
+    prev = np.full(R.shape[-1], np.nan)
+    for _ in range(max_iter):
+        P = _mm(_mm(R, Pxx), _T(R))  # sum p p^T with p = R x
+        Q = _mm(R, S)  # sum p y^T
+        DM = _mm(P - Q, M)
+        g = _axial(DM)  # gradient of half the cost wrt a left rotation increment
+        H, newton = _newton_hessian(_hgn(M, P), _T(DM))  # (DM)^T = sum_i M r_i p_i^T
+        w = _cap(-_solve3(H, g))
+        w = np.where(converged, 0.0, w)
+        R = _mm(_rodrigues(w), R)
+        step = np.sqrt(np.sum(w * w, axis=0))
+        converged |= _converged(step, prev, newton, tol)
+        prev = step
+        if converged.all():
+            break
+    return R, converged
+
+
+def _skew(v):
+    """(..., 3) -> (..., 3, 3) cross-product matrices."""
+    z = np.zeros_like(v[..., 0])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def _newton_general(R, xs, ys, M, max_iter, tol, skip):
+    """Per-point weights: minimise ``sum_i |W_i (R x_i + tau - y_i)|^2`` over R and tau.
+
+    ``xs``, ``ys`` (1|b, N, 3) centred and scaled, ``M`` (1|b, N, 3, 3). Normal equations in
+    (rotation increment, translation increment), the translation eliminated by its Schur
+    complement, so every solve is 3x3.
+    """
+    b = R.shape[-1]
+    A = _soa(M.sum(axis=1))  # (3, 3, 1|b), constant
+    A = np.broadcast_to(A, (3, 3, b))
+    degenerate = ~_positive_definite(A)
+    A_safe = np.where(degenerate, np.eye(3)[:, :, None], A)
+    tau = np.zeros((3, b))
+    converged = skip | degenerate
+    prev = np.full(b, np.nan)
+    for it in range(max_iter):
+        Ra = np.moveaxis(R, (0, 1), (1, 2))  # (b, 3, 3) view
+        p = np.matmul(xs, np.swapaxes(Ra, 1, 2))  # (b, N, 3)
+        r = p + tau.T[:, None, :] - ys
+        Mr = np.einsum("bnij,bnj->bni", np.broadcast_to(M, (b,) + M.shape[1:]), r)
+        g_w = _soa_vec(np.cross(p, Mr).sum(axis=1))
+        g_t = _soa_vec(Mr.sum(axis=1))
+        Sp = _skew(p)  # (b, N, 3, 3)
+        C = _soa(np.matmul(Sp, M).sum(axis=1))  # sum [p]_x M
+        Hww = _soa(np.matmul(np.matmul(np.swapaxes(Sp, -1, -2), M), Sp).sum(axis=1))
+        E = _soa(np.einsum("bni,bnj->bij", Mr, p))
+        AinvCt = np.stack([_solve3(A_safe, _T(C)[:, j]) for j in range(3)], axis=1)  # A^-1 C^T
+        Schur_gn = Hww - _mm(C, AinvCt)
+        rhs = -g_w + _mv(C, _solve3(A_safe, g_t))
+        if it == 0:
+            degenerate |= ~_positive_definite(Schur_gn)
+            converged |= degenerate
+        Hs, newton = _newton_hessian(Schur_gn, E)
+        w = _cap(_solve3(Hs, rhs))
+        dt = -_solve3(A_safe, g_t + _mv(_T(C), w))
+        w = np.where(converged, 0.0, w)
+        dt = np.where(converged, 0.0, dt)
+        R = _mm(_rodrigues(w), R)
+        tau = tau + dt
+        step = np.sqrt(np.sum(w * w, axis=0)) + np.sqrt(np.sum(dt * dt, axis=0))
+        converged |= _converged(step, prev, newton, tol)
+        prev = step
+        if converged.all():
+            break
+    return R, tau, converged, degenerate
+
+
+def _soa_vec(v):
+    """(b, 3) -> (3, b) contiguous."""
+    return np.ascontiguousarray(v.T)
