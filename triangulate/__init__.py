@@ -5,21 +5,24 @@ calibration. Points are in camera-1 coordinates (mm); image coordinates in pixel
 maps frame B into frame A.
 """
 
-from .identify import (IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolMatch, ToolStatus, identify,
+from .identify import (IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolMatch, ToolStatus, identify_tools,
                        tool_symmetries)
 from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
 from .pivot import PivotError, PivotResult, pivot_calibration
+from .track import ToolPose, TrackError, Tracker, TrackerSettings, TrackResult, relative_pose
 from .triangulation import (METHODS, StereoGeometry, Triangulated, TriangulationError, fundamental_matrix,
                             projection_matrices, reprojection_error, triangulate, triangulate_rig,
                             triangulation_covariance, triangulation_jacobian, undistort_points)
 
 __all__ = [
     # identify
-    "IdentifyError", "ToolCatalog", "ToolDefinitionWarning", "ToolMatch", "ToolStatus", "identify", "tool_symmetries",
+    "IdentifyError", "ToolCatalog", "ToolDefinitionWarning", "ToolMatch", "ToolStatus", "identify_tools", "tool_symmetries",
     # matching
     "METRICS", "MatchingError", "StereoMatches", "epipolar_distance", "match_stereo",
     # pivot
     "PivotError", "PivotResult", "pivot_calibration",
+    # track
+    "TrackError", "Tracker", "TrackerSettings", "TrackResult", "ToolPose", "relative_pose",
     # triangulation
     "METHODS", "StereoGeometry", "Triangulated", "TriangulationError", "fundamental_matrix",
     "projection_matrices", "reprojection_error", "triangulate", "triangulate_rig",

@@ -13,13 +13,16 @@ correspondences with the most markers (at least ``min_markers``, 3 by default), 
 and stray points and missing markers are handled; points that share a detection (the rival
 pairings of an ambiguous stereo match) are never used together.
 
-Symmetric tools (a marker permutation that a rotation realises, such as the built-in rectangle
-``tool1``, 2-fold, and square ``tool2``, 4-fold) have several equally valid correspondences on
-the same points. Given the tool's pose in the previous frame, the one whose markers lie nearest
-to where the previous pose puts them is taken (status ``SYMMETRIC``); this holds while the tool
-turns by less than half its symmetry angle between frames. Without a previous pose the choice is
-arbitrary and flagged ``AMBIGUOUS``. :class:`ToolCatalog` warns about symmetric tools and about
-pairs of tools that distances cannot tell apart (identical, or mirror twins) when it is built.
+Symmetric tools (a marker permutation that a rotation realises: the built-in rectangle ``tool1``
+fits 4 marker orders, the squares ``tool2``, ``crf32`` and ``crf64`` 8, counting the half turns
+that flip a flat tool over) have several equally valid correspondences on the same points. Given
+the tool's previous pose, or its markers' previous positions, the correspondence that moves the
+markers least from there is taken (status ``SYMMETRIC``); this holds while the tool turns by less
+than half its symmetry angle between frames. Without one the choice is arbitrary and flagged
+``AMBIGUOUS``. Another point set that fits as well and would move some marker by more than the
+tolerance is flagged ``AMBIGUOUS`` too. :class:`ToolCatalog` warns about symmetric tools and
+about pairs of tools that distances cannot tell apart (identical, or mirror twins) when it is
+built.
 """
 
 from __future__ import annotations
@@ -232,11 +235,11 @@ class ToolCatalog:
     tolerance_mm : float
         Largest difference between a measured and a defined inter-marker distance beyond the
         measurement noise: it covers errors of calibration and of the tool's manufacture, and
-        all of the triangulation error where :func:`identify` is given no covariance.
+        all of the triangulation error where :func:`identify_tools` is given no covariance.
     min_markers : int
         Fewest markers of a tool that count as found (>= 3, as a pose needs).
     n_sigma : float
-        Where :func:`identify` is given the points' covariance, each distance may also be off
+        Where :func:`identify_tools` is given the points' covariance, each distance may also be off
         by ``n_sigma`` times its standard deviation.
 
     Attributes
@@ -340,6 +343,21 @@ def _not_found(tool: MarkerTool) -> ToolMatch:
     return ToolMatch(tool.name, np.full(len(tool.markers), -1), ToolStatus.NOT_FOUND, 0, float("nan"), 0)
 
 
+def _predicted_markers(tool: MarkerTool, previous) -> np.ndarray | None:
+    """Where the previous frame had the markers: (N, 3), NaN where unknown, or None."""
+    if previous is None:
+        return None
+    if isinstance(previous, tuple) and len(previous) == 2:
+        R, t = (np.asarray(x, dtype=np.float64) for x in previous)
+        if R.shape == (3, 3) and t.shape == (3,):
+            return tool.markers @ R.T + t
+    pts = np.asarray(previous, dtype=np.float64)
+    if pts.shape != tool.markers.shape:
+        raise IdentifyError(f"previous[{tool.name!r}] must be (R (3, 3), t (3,)) or marker positions "
+                            f"{tool.markers.shape}, got {pts.shape}")
+    return pts
+
+
 def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: ToolCatalog,
           forbid, allowed, previous) -> ToolMatch:
     tool = model.tool
@@ -354,36 +372,57 @@ def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: To
         return _not_found(tool)
     if len(keep) < len(sols):
         S, have, sols = S[keep], have[keep], [sols[k] for k in keep]
-    # Squared distance errors summed over the pairs of found markers (each pair twice).
+    # Distance errors over the pairs of found markers (each pair counted twice below), in mm and
+    # in units of their standard deviation: tol = tolerance_mm + n_sigma * sigma_pq, so
+    # tol / n_sigma is sigma_pq with tolerance_mm / n_sigma as its floor.
     Si = np.maximum(S, 0)
-    err2 = np.where(have[:, :, None] & have[:, None, :], (D_pts[Si[:, :, None], Si[:, None, :]] - model.D) ** 2, 0.0)
+    pair = have[:, :, None] & have[:, None, :]
+    err2 = np.where(pair, (D_pts[Si[:, :, None], Si[:, None, :]] - model.D) ** 2, 0.0)
+    k_sigma = max(cat.n_sigma, 1.0)
+    s2 = (tol[Si[:, :, None], Si[:, None, :]] if np.ndim(tol) else tol) ** 2 / k_sigma ** 2
+    chi2 = 0.5 * np.sum(err2 / s2, axis=(1, 2))
     n_found = have.sum(1)
     rms = np.sqrt(err2.sum((1, 2)) / (n_found * (n_found - 1)))
     sets = [frozenset(p for p in s if p >= 0) for s in sols]
-    best_set = sets[int(np.argmin(rms))]
-    same = [k for k in range(len(sols)) if sets[k] == best_set]
+    best = int(np.argmin(chi2))
+    # Fits worse than the best by less than k_sigma^2 in chi-square (one distance k_sigma
+    # standard deviations off) cannot be told from it.
+    close = chi2 < chi2[best] + k_sigma ** 2
+    same = [k for k in range(len(sols)) if sets[k] == sets[best] and close[k]]
     status = ToolStatus.OK
-    if len(set(sets)) > 1:
-        status |= ToolStatus.AMBIGUOUS
+    for k in range(len(sols)):
+        if close[k] and sets[k] != sets[best]:
+            # Another point set fits as well. It matters only if it moves some marker by more
+            # than the tolerance: a ghost of an ambiguous stereo pairing next to the true point
+            # gives the same pose within the noise.
+            # (Compared as sets: a symmetric tool may list the same points in another order.)
+            pb = np.array(sorted(sets[best]))
+            pk = np.array(sorted(sets[k] - sets[best]))
+            d = np.linalg.norm(points[pk][:, None, :] - points[pb][None, :, :], axis=-1)
+            lim = tol[pk[:, None], pb[None, :]] if np.ndim(tol) else tol
+            if not np.all(np.any(d <= lim, axis=1)):
+                status |= ToolStatus.AMBIGUOUS
+                break
     if len(same) > 1:
-        if previous is not None:
-            R, t = previous
-            pred = tool.markers @ np.asarray(R).T + np.asarray(t)
-            cost = [np.sum(np.where(have[k][:, None], points[np.maximum(S[k], 0)] - pred, 0.0) ** 2) for k in same]
+        pred = _predicted_markers(tool, previous)
+        usable = None if pred is None else np.all(np.isfinite(pred), axis=1)
+        if usable is not None and all(np.sum(have[k] & usable) >= 2 for k in same):
+            cost = [np.sum(np.where((have[k] & usable)[:, None], points[Si[k]] - np.nan_to_num(pred), 0.0) ** 2)
+                    for k in same]
             chosen = same[int(np.argmin(cost))]
             status |= ToolStatus.SYMMETRIC
         else:
-            chosen = same[int(np.argmin(rms[same]))]
+            chosen = best
             status |= ToolStatus.AMBIGUOUS
     else:
-        chosen = same[0]
+        chosen = best
     n = int(have[chosen].sum())
     if n < len(model.D):
         status |= ToolStatus.PARTIAL
     return ToolMatch(tool.name, S[chosen].copy(), status, n, float(rms[chosen]), len(same))
 
 
-def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | None = None,
+def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | None = None,
              covariance=None) -> dict[str, ToolMatch]:
     """Identify the tools of ``catalog`` among triangulated points.
 
@@ -396,8 +435,10 @@ def identify(points_mm, catalog: ToolCatalog, *, sources=None, previous: dict | 
         The detections (camera-1 index, camera-2 index) each point was triangulated from; two
         points sharing a detection are never used together, by one tool or by two.
     previous : dict, optional
-        ``{tool name: (R (3, 3), t (3,))}``, the previous frame's ``T_cam1_tool``, used to choose
-        among the equivalent correspondences of a symmetric tool.
+        Per tool name, the previous frame's ``T_cam1_tool`` as ``(R (3, 3), t (3,))``, or the
+        previous positions of its markers (N, 3) (NaN where unknown), used to choose among the
+        equivalent correspondences of a symmetric tool: the one that moves the markers least
+        from there (at least 2 markers known).
     covariance : (M, 3, 3) array, optional
         Covariance of each point, mm^2 (:func:`~tracksynth.triangulate.triangulation_covariance`).
         The distance between points p and q may then differ from the definition by

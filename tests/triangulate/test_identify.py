@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from tracksynth.scene import BUILTIN_TOOLS, MarkerTool
 from tracksynth.triangulate.identify import (
-    IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolStatus, identify, tool_symmetries)
+    IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolStatus, identify_tools, tool_symmetries)
 
 #: An asymmetric, non-flat tool: all six distances differ by > 5 mm, one marker 30 mm off the plane.
 ASYM = MarkerTool("asym", ((0.0, 0.0, 0.0), (80.0, 0.0, 0.0), (25.0, 60.0, 0.0), (50.0, 20.0, 30.0)))
@@ -56,8 +56,8 @@ def test_all_builtins_identified_among_strays_at_any_rotation(seed, n_stray):
     # Previous pose: the true one turned by 2 degrees; continuity then fixes symmetric tools.
     prev = {n: ((Rotation.from_rotvec(rng.normal(0, 1, 3) * 0.02) * Rotation.from_matrix(R)).as_matrix(), t + 1.0)
             for n, (R, t) in poses.items()}
-    got = identify(allp, cat)
-    got_prev = identify(allp, cat, previous=prev)
+    got = identify_tools(allp, cat)
+    got_prev = identify_tools(allp, cat, previous=prev)
     for tool in tools:
         m, mp = got[tool.name], got_prev[tool.name]
         true_idx = where[truth[tool.name]]
@@ -89,12 +89,12 @@ def test_twins_are_warned_about_and_mirror_twins_told_apart_by_handedness():
                               ("mirror", "same", "mirror")}
     R = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
     P = np.vstack([ASYM.markers @ R.T + [0, 0, 1500], mirror.markers @ R.T + [300, 0, 1500]])
-    got = identify(P, _catalog([ASYM, mirror]))
+    got = identify_tools(P, _catalog([ASYM, mirror]))
     np.testing.assert_array_equal(got["asym"].index, [0, 1, 2, 3])
     np.testing.assert_array_equal(got["mirror"].index, [4, 5, 6, 7])
     assert got["asym"].status == ToolStatus.OK and got["mirror"].status == ToolStatus.OK
     # Identical twins: one wins the points, flagged, the other is not found.
-    got = identify(P[:4], _catalog([ASYM, same]))
+    got = identify_tools(P[:4], _catalog([ASYM, same]))
     assert got["asym"].status & ToolStatus.AMBIGUOUS and got["same"].status == ToolStatus.NOT_FOUND
 
 
@@ -102,44 +102,52 @@ def test_missing_markers_down_to_three():
     tool = BUILTIN_TOOLS["crf64"]
     cat = _catalog([ASYM, tool])
     P = np.vstack([ASYM.markers + [0, 0, 1500], tool.markers + [300, 0, 1500]])
-    got = identify(np.delete(P, [1, 6], axis=0), cat)
+    got = identify_tools(np.delete(P, [1, 6], axis=0), cat)
     np.testing.assert_array_equal(got["asym"].index, [0, -1, 1, 2])
     assert got["asym"].status == ToolStatus.PARTIAL and got["asym"].n_markers == 3
     m = got["crf64"]
     assert m.n_markers == 3 and m.status & ToolStatus.PARTIAL and m.status & ToolStatus.AMBIGUOUS
-    got = identify(np.delete(P, [0, 1], axis=0), cat)
+    got = identify_tools(np.delete(P, [0, 1], axis=0), cat)
     assert got["asym"].status == ToolStatus.NOT_FOUND and np.all(got["asym"].index == -1)
 
 
 def test_a_phantom_near_a_tool_is_not_taken():
     # A phantom 20 mm from a marker: no distance of the tool fits it within 1 mm.
     P = np.vstack([ASYM.markers + [0, 0, 1500], [[20.0, 0.0, 1500.0]]])
-    got = identify(P[::-1], _catalog([ASYM]))
+    got = identify_tools(P[::-1], _catalog([ASYM]))
     np.testing.assert_array_equal(got["asym"].index, [4, 3, 2, 1])
     assert got["asym"].status == ToolStatus.OK
 
 
 def test_points_sharing_a_detection_are_never_used_together():
-    # Points 0..3 are the tool; point 4 is a ghost coinciding with marker 2 but triangulated from
+    # Points 0..3 are the tool; point 4 is a ghost 0.2 mm from marker 2, triangulated from
     # marker 2's camera-1 detection paired with another camera-2 detection.
     P = np.vstack([ASYM.markers + [0, 0, 1500], ASYM.markers[2] + [0, 0, 1500.2]])
     src = np.array([[0, 0], [1, 1], [2, 2], [3, 3], [2, 4]])
-    got = identify(P, _catalog([ASYM]), sources=src)
-    assert got["asym"].n_markers == 4 and got["asym"].status & ToolStatus.AMBIGUOUS
-    assert set(got["asym"].index) in ({0, 1, 2, 3}, {0, 1, 4, 3})
+    got = identify_tools(P, _catalog([ASYM]), sources=src)["asym"]
+    assert got.n_markers == 4 and set(got.index) in ({0, 1, 2, 3}, {0, 1, 4, 3})
+    # Either gives the same pose within the tolerance: that is no ambiguity.
+    assert got.status == ToolStatus.OK
+
+
+def test_an_equally_good_point_set_elsewhere_is_ambiguous():
+    # Two copies of one tool 300 mm apart: either is the tool, the pose is a guess.
+    P = np.vstack([ASYM.markers + [0, 0, 1500], ASYM.markers + [300, 0, 1500]])
+    got = identify_tools(P, _catalog([ASYM]))["asym"]
+    assert got.n_markers == 4 and got.status == ToolStatus.AMBIGUOUS
 
 
 def test_a_tool_does_not_take_another_tools_points():
     # crf64 and tool2 both square; tool2's side is 70.7 mm, crf64's 64 mm: no sharing.
     cat = _catalog([BUILTIN_TOOLS["tool2"], BUILTIN_TOOLS["crf64"]])
     P = np.vstack([BUILTIN_TOOLS["crf64"].markers + [0, 0, 1500]])
-    got = identify(P, cat)
+    got = identify_tools(P, cat)
     assert got["tool2"].status == ToolStatus.NOT_FOUND and got["crf64"].n_markers == 4
 
 
 def test_nan_points_are_ignored_and_bad_parameters_named():
     P = np.vstack([ASYM.markers + [0, 0, 1500], [[np.nan] * 3]])
-    assert identify(P, _catalog([ASYM]))["asym"].status == ToolStatus.OK
+    assert identify_tools(P, _catalog([ASYM]))["asym"].status == ToolStatus.OK
     with pytest.raises(IdentifyError, match="tolerance_mm"):
         ToolCatalog((ASYM,), tolerance_mm=0.0)
     with pytest.raises(IdentifyError, match="min_markers"):
@@ -147,7 +155,7 @@ def test_nan_points_are_ignored_and_bad_parameters_named():
     with pytest.raises(IdentifyError, match="distinct"):
         ToolCatalog((ASYM, ASYM))
     with pytest.raises(IdentifyError, match="sources"):
-        identify(P, _catalog([ASYM]), sources=np.zeros((2, 2), int))
+        identify_tools(P, _catalog([ASYM]), sources=np.zeros((2, 2), int))
 
 
 def test_covariance_widens_the_tolerance_along_the_uncertain_direction():
@@ -158,9 +166,9 @@ def test_covariance_widens_the_tolerance_along_the_uncertain_direction():
     C = np.broadcast_to(np.diag([0.1, 0.1, 1.5]) ** 2, (4, 3, 3))
     P_noisy = P + [[0, 0, 2.5], [0, 0, -2.5], [0, 0, 0], [0, 0, 0]]   # 1.7 sigma in depth each
     cat = _catalog([ASYM], tolerance_mm=1.0, n_sigma=4.0)
-    assert identify(P_noisy, cat)["asym"].n_markers < 4               # 5 mm off one distance
-    m = identify(P_noisy, cat, covariance=C)
+    assert identify_tools(P_noisy, cat)["asym"].n_markers < 4               # 5 mm off one distance
+    m = identify_tools(P_noisy, cat, covariance=C)
     np.testing.assert_array_equal(m["asym"].index, [0, 1, 2, 3])
     # Facing the cameras, the same 5 mm now lie across the line of sight: no such room.
     P_x = ASYM.markers + [0.0, 0.0, 2400.0] + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
-    assert identify(P_x, cat, covariance=C)["asym"].n_markers < 4
+    assert identify_tools(P_x, cat, covariance=C)["asym"].n_markers < 4
