@@ -130,6 +130,13 @@ class GLContext:
         flags = RenderFlags.FLAT | RenderFlags.SKIP_CULL_FACES | RenderFlags.OFFSCREEN
         off._platform.make_current()
         try:
+            from OpenGL import GL
+
+            # Clear and draw only the part of the atlas that is read back: clearing the whole
+            # float colour and depth buffers would cost more than drawing the markers.
+            x, y, w, h = r.read_rect
+            GL.glEnable(GL.GL_SCISSOR_TEST)
+            GL.glScissor(x, self.height - y - h, w, h)
             return r.render(scene, flags)[0]
         finally:
             off._platform.make_uncurrent()
