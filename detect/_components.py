@@ -1,9 +1,9 @@
 """Connected components of a mosaic and their per-label sums, computed at once.
 
 One ``cv2.connectedComponentsWithStats`` labels the mosaic; the labels are dilated by one pixel
-(a grey dilation: a ring pixel takes the largest neighbouring label) so the weighted sums also see
-the partly covered edge pixels that fall below the level, which would otherwise bias the centroid
-by the phase of the edge. All sums are ``np.bincount`` over the labelled pixels only.
+(a grey dilation, 8-connected) so the weighted sums also see the partly covered edge pixels that
+fall below the level, which would otherwise bias the centroid by the phase of the edge. A ring
+pixel that touches two blobs is given to neither. All sums are ``np.bincount`` over the labelled pixels only.
 """
 
 from __future__ import annotations
@@ -62,9 +62,14 @@ def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
         binary = binary & mosaic.valid.view(np.uint8)
     n, lab_img, stats, cents = cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
     # cv2.dilate has no 32-bit integer path; float32 holds labels exactly up to 2**24.
-    small = lab_img.astype(np.uint16) if n < 65536 else lab_img.astype(np.float32)
-    ring = cv2.dilate(small, _KERNEL)
-    labels = np.where(lab_img > 0, lab_img, ring.astype(np.int32))
+    small = lab_img.astype(np.uint16) if n < 65535 else lab_img.astype(np.float32)
+    big = 65535 if n < 65535 else 2 ** 24
+    ring_max = cv2.dilate(small, _KERNEL)
+    ring_min = cv2.erode(np.where(lab_img > 0, small, small.dtype.type(big)), _KERNEL)
+    # A ring pixel next to two blobs belongs to neither: giving it to one would make the result
+    # depend on the label order (and so on how the frame was packed).
+    ring = np.where(ring_max == ring_min, ring_max, 0).astype(np.int32)
+    labels = np.where(lab_img > 0, lab_img, ring)
     if mosaic.valid is not None:
         labels[~mosaic.valid] = 0
 
@@ -81,9 +86,19 @@ def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
     lab = flat[idx]
     wm = img.shape[1]
     rows, cols = np.divmod(idx, wm)
+    gx, gy = cols + mosaic.x_off[cols], rows + mosaic.y_off[cols]
+    if not mosaic.whole:
+        # Boxes one pixel apart share that pixel as ring: it touches two blobs, so, as within a
+        # box, it belongs to neither (this keeps the result independent of the packing).
+        g = gy * (int(gx.max()) + 1) + gx
+        _, inv, cnt = np.unique(g, return_inverse=True, return_counts=True)
+        single = cnt[inv] == 1
+        if not single.all():
+            flat[idx[~single]] = 0  # the per-blob fits read the same pixels
+            idx, lab, rows, cols, gx, gy = idx[single], lab[single], rows[single], cols[single], gx[single], gy[single]
     # Offsets from each blob's own bbox corner keep the second moments free of cancellation.
-    dx = (cols + mosaic.x_off[cols] - x0[lab - 1]).astype(np.float64)
-    dy = (rows + mosaic.y_off[cols] - y0[lab - 1]).astype(np.float64)
+    dx = (gx - x0[lab - 1]).astype(np.float64)
+    dy = (gy - y0[lab - 1]).astype(np.float64)
     val = img.ravel()[idx].astype(np.float64)
     w = val - dark
     nb = n

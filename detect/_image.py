@@ -26,21 +26,32 @@ def as_image(image) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
-def sparse_sample(image: np.ndarray, target: int = 4096) -> np.ndarray:
-    """A regular grid of about ``target`` pixels (markers cover a small part of a frame, so the
-    grid's robust statistics are the background's)."""
+def _grid(image: np.ndarray, target: int = 4096) -> tuple[slice, slice, slice]:
+    """Rows and columns of a regular grid of about ``target`` pixels, and the columns just right
+    of them."""
     h, w = image.shape
     step = max(1, int(np.sqrt(h * w / target)))
-    return image[step // 2::step, step // 2::step]
+    rows = slice(step // 2, None, step)
+    cols = slice(step // 2, w - 1, step) if w > 1 else slice(0, 1)
+    right = slice(step // 2 + 1, w, step) if w > 1 else slice(0, 1)
+    return rows, cols, right
 
 
 def background(image: np.ndarray) -> tuple[float, float]:
-    """(dark level, noise sigma) in DN: median and 1.4826 x median absolute deviation of a sparse
-    grid. For integer images the sigma is at least 1 DN: below that the quantisation dominates."""
-    s = sparse_sample(image).astype(np.float64).ravel()
-    k = s.size // 2  # the upper median: np.partition is several times cheaper than np.median
-    med = float(np.partition(s, k)[k])
-    sigma = 1.4826 * float(np.partition(np.abs(s - med), k)[k])
+    """(dark level, noise sigma) in DN from a sparse grid of about 4096 pixels.
+
+    The dark level is the grid's median (markers cover a small part of a frame). The noise is
+    1.4826 x the median absolute difference between each grid pixel and its right neighbour,
+    over sqrt(2): flat regions of any level (background, a saturated patch) add nothing to it,
+    so it measures the sensor's noise, not the scene. For integer images it is at least 1 DN,
+    below which the quantisation dominates.
+    """
+    rows, cols, right = _grid(image)
+    a = image[rows, cols].astype(np.float64).ravel()
+    b = image[rows, right].astype(np.float64).ravel()
+    k = a.size // 2  # upper medians: np.partition is several times cheaper than np.median
+    med = float(np.partition(a, k)[k])
+    sigma = 1.4826 / np.sqrt(2.0) * float(np.partition(np.abs(a - b), k)[k]) if b.size == a.size else 0.0
     if image.dtype.kind == "u":
         sigma = max(sigma, 1.0)
     return med, sigma

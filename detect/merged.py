@@ -25,7 +25,6 @@ import numpy as np
 
 from tracksynth.scene import Camera
 
-from ._camera import undistort_pixels
 from .sphere import _jacobian, silhouette_shape, t_squared_from_area
 
 #: Variance of the box filter of one pixel, px^2: the moments of a box-sampled image exceed the
@@ -68,7 +67,7 @@ def expected_covariance(uv_px: np.ndarray, camera: Camera, area_px: np.ndarray |
     """(N, 2, 2) moment covariance, in pixels, of a sphere's silhouette centred at ``uv_px``
     (N, 2); scaled to ``area_px`` when given (the shape is all that :func:`axis_ratio` uses)."""
     uv = np.atleast_2d(np.asarray(uv_px, dtype=float))
-    pe = undistort_pixels(camera, uv)
+    pe = camera.undistort_pixels(uv)
     jac = _jacobian(camera, pe)
     if area_px is None:
         t2 = np.full(uv.shape[0], 1e-6)

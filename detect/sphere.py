@@ -45,7 +45,6 @@ import numpy as np
 
 from tracksynth.scene import Camera
 
-from ._camera import undistort_pixels
 from .errors import DetectError
 
 
@@ -155,24 +154,24 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
     return np.where(bad | ~(an >= 0), np.nan, t2)
 
 
-def _jacobian(camera: Camera, xy: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    """(..., 2, 2) d(pixels)/d(normalised) by central differences (exact for K alone)."""
-    ex = np.array([h, 0.0])
-    ey = np.array([0.0, h])
-    du = (camera.normalised_to_pixels(xy + ex) - camera.normalised_to_pixels(xy - ex)) / (2 * h)
-    dv = (camera.normalised_to_pixels(xy + ey) - camera.normalised_to_pixels(xy - ey)) / (2 * h)
-    return np.stack([du, dv], axis=-1)
+def _jacobian(camera: Camera, xy: np.ndarray) -> np.ndarray:
+    """(..., 2, 2) d(pixels)/d(normalised) at ``xy``: ``K``'s focal lengths times the distortion
+    Jacobian."""
+    jac = camera.distortion_jacobian(np.asarray(xy, dtype=float))
+    return jac * np.array([camera.fx_px, camera.fy_px])[:, None]
 
 
-def _polygon_centroid(pts: np.ndarray) -> np.ndarray:
-    """(..., n, 2) closed polygon -> (..., 2) area centroid (shoelace formula)."""
+def _polygon_centroid(pts: np.ndarray, with_area: bool = False):
+    """(..., n, 2) closed polygon -> (..., 2) area centroid (shoelace formula), and the
+    (unsigned) area if asked."""
     x, y = pts[..., 0], pts[..., 1]
     xn, yn = np.roll(x, -1, axis=-1), np.roll(y, -1, axis=-1)
     cross = x * yn - xn * y
     area = cross.sum(-1) / 2.0
     cx = ((x + xn) * cross).sum(-1) / (6.0 * area)
     cy = ((y + yn) * cross).sum(-1) / (6.0 * area)
-    return np.stack([cx, cy], axis=-1)
+    c = np.stack([cx, cy], axis=-1)
+    return (c, np.abs(area)) if with_area else c
 
 
 def correct_sphere_bias(uv_px, camera: Camera, *, area_px=None, depth_mm=None, radius_mm=None,
@@ -207,7 +206,7 @@ def correct_sphere_bias(uv_px, camera: Camera, *, area_px=None, depth_mm=None, r
         raise DetectError("correct_sphere_bias needs exactly one of area_px or depth_mm")
     if n == 0:
         return uv.copy(), np.zeros(0, bool)
-    pe = undistort_pixels(camera, uv)
+    pe = camera.undistort_pixels(uv)
     if depth_mm is not None:
         if radius_mm is None:
             raise DetectError("correct_sphere_bias with depth_mm needs radius_mm")
@@ -222,14 +221,23 @@ def correct_sphere_bias(uv_px, camera: Camera, *, area_px=None, depth_mm=None, r
     t2 = np.where(ok, t2, 0.0)
     pe = np.where(ok[:, None], pe, 0.0)
     if camera.has_distortion:
-        # The distorted silhouette's centroid is not the image of the ellipse's centre: find the
-        # ellipse whose distorted image has the measured centroid (two fixed-point steps; the
-        # term is second order in the blob size, so the second step changes it to fourth order).
-        for _ in range(2):
+        # The distorted silhouette's centroid is not the image of the ellipse's centre, nor is
+        # its area the ellipse's times the Jacobian at the centre: find the ellipse whose
+        # distorted image has the measured centroid (and area). Both terms are second order in
+        # the blob's size, so each fixed-point step gains two orders.
+        for _ in range(3):
             ell = silhouette_shape(pe, t2)
-            g = _polygon_centroid(camera.normalised_to_pixels(ell.boundary(boundary_points)))
+            poly = camera.normalised_to_pixels(ell.boundary(boundary_points))
+            # An inscribed polygon misses the curve by O(n^-2); Richardson's step on the n and
+            # n/2 polygons removes that term.
+            g, a_pred = _polygon_centroid(poly, with_area=True)
+            g2, a2 = _polygon_centroid(poly[..., ::2, :], with_area=True)
+            g, a_pred = (4.0 * g - g2) / 3.0, (4.0 * a_pred - a2) / 3.0
+            if area_px is not None:
+                # The area goes as t^2 to first order; the rescaling converges as the step does.
+                t2 = np.where(ok & (a_pred > 0), t2 * a_px / np.where(a_pred > 0, a_pred, 1.0), t2)
             delta = g - camera.normalised_to_pixels(pe)
-            pe = undistort_pixels(camera, np.where(ok[:, None], uv - delta, 0.0))
+            pe = camera.undistort_pixels(np.where(ok[:, None], uv - delta, 0.0))
     pc = pe * (1.0 - t2)[:, None]
     out = camera.normalised_to_pixels(pc)
     return np.where(ok[:, None], out, uv), ok

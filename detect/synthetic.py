@@ -18,7 +18,6 @@ import numpy as np
 
 from tracksynth.scene import Camera
 
-from ._camera import undistort_pixels
 
 InsideFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -112,7 +111,7 @@ def sphere_coverage(camera: Camera, centre_mm, radius_mm: float, supersampling: 
     def inside(u, v):
         uu, vv = np.broadcast_arrays(u, v)
         uv = np.stack([uu.ravel(), vv.ravel()], axis=-1)
-        xy = undistort_pixels(camera, uv)
+        xy = camera.undistort_pixels(uv)
         dot = xy[:, 0] * C[0] + xy[:, 1] * C[1] + C[2]
         n2 = xy[:, 0] ** 2 + xy[:, 1] ** 2 + 1.0
         return ((dot > 0) & (dot * dot >= n2 * (c2 - r * r))).reshape(uu.shape)

@@ -1,0 +1,74 @@
+"""The prescan and mosaic change the cost, never the result: the same blobs, to rounding, as
+labelling the whole frame."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tracksynth.detect import DetectorParams, detect_blobs
+from tracksynth.detect import _prescan
+from tracksynth.detect import synthetic as S
+
+H, W = 60, 80
+
+blob = st.tuples(st.floats(-2.0, W + 1.0), st.floats(-2.0, H + 1.0), st.floats(0.8, 6.0), st.floats(60.0, 250.0))
+
+
+def _frame(blobs, seed):
+    rng = np.random.default_rng(seed)
+    cover = np.zeros((H, W))
+    for u, v, r, peak in blobs:
+        cover = np.maximum(cover, S.discs_coverage((H, W), (u, v), r, 4) * peak / 250.0)
+    return S.to_dn(cover, 250.0, 8.0, 2.0, rng, np.uint8)
+
+
+def _sorted(b):
+    order = np.lexsort((b.v_px, b.u_px))
+    return {k: np.asarray(c)[order] for k, c in b.columns().items()}
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(blob, min_size=0, max_size=8), st.integers(0, 2 ** 16), st.sampled_from(["reject", "flag"]))
+def test_mosaic_equals_whole_frame_labelling(blobs, seed, border):
+    img = _frame(blobs, seed)
+    p = DetectorParams(border=border, min_area_px=1, min_circularity=0.0)
+    packed = detect_blobs(img, p)
+    saved = _prescan._MAX_FILL
+    try:
+        _prescan._MAX_FILL = -1.0  # always label the whole frame
+        whole = detect_blobs(img, p)
+    finally:
+        _prescan._MAX_FILL = saved
+    a, b = _sorted(packed), _sorted(whole)
+    assert len(packed) == len(whole)
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-9, err_msg=k)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(blob, min_size=1, max_size=8), st.integers(0, 2 ** 16))
+def test_boxes_hold_every_bright_pixel(blobs, seed):
+    img = _frame(blobs, seed)
+    level = 40.0
+    boxes = _prescan.candidate_boxes(img, level)
+    inside = np.zeros(img.shape, bool)
+    for y0, y1, x0, x1 in boxes:
+        inside[y0:y1, x0:x1] = True
+    assert np.all(inside[img > level])
+    # Each box is grown by one pixel only where the image allows: its edge rows and columns
+    # hold nothing above the level unless they are the image's.
+    for y0, y1, x0, x1 in boxes:
+        if y0 > 0:
+            assert img[y0, x0:x1].max() <= level
+        if x0 > 0:
+            assert img[y0:y1, x0].max() <= level
+
+
+def test_dense_frames_fall_back_to_whole_frame_labelling():
+    img = np.full((40, 40), 8, np.uint8)
+    img[::2, ::2] = 200  # 400 isolated bright pixels, too many boxes to pack cheaply
+    boxes = _prescan.candidate_boxes(img, 100.0)
+    m = _prescan.pack(img, boxes)
+    assert m.whole and m.image is img
+    p = DetectorParams(min_area_px=1, border="flag", min_circularity=0.0, threshold=100.0, threshold_mode="dn")
+    assert len(detect_blobs(img, p)) == 400
