@@ -32,11 +32,35 @@ class GLError(TracksynthError):
     """No OpenGL context could be created."""
 
 
+_LIBRARY = {"osmesa": "OSMesa", "egl": "EGL"}
+
+
+def _have_library(backend: str) -> bool:
+    import ctypes.util
+
+    return ctypes.util.find_library(_LIBRARY[backend]) is not None
+
+
 def select_backend(name: str | None = None) -> str:
-    """Fix the OpenGL platform for this process and return it."""
-    name = name or os.environ.get("TRACKSYNTH_GL") or os.environ.get("PYOPENGL_PLATFORM") or "osmesa"
+    """Fix the OpenGL platform for this process and return it.
+
+    An explicit choice (argument, ``TRACKSYNTH_GL``, ``PYOPENGL_PLATFORM``) is kept; without one,
+    OSMesa is used, or EGL where only EGL's library is installed. Where the needed library is
+    missing, one line says what to install.
+    """
+    explicit = name or os.environ.get("TRACKSYNTH_GL") or os.environ.get("PYOPENGL_PLATFORM")
+    name = explicit or "osmesa"
     if name not in BACKENDS:
         raise GLError(f"OpenGL backend must be one of {', '.join(BACKENDS)}, got {name!r}")
+    if "OpenGL" not in sys.modules and not _have_library(name):
+        if not explicit and _have_library("egl"):
+            name = "egl"
+        elif explicit:
+            raise GLError(f"cannot start OpenGL with backend {name!r}: lib{_LIBRARY[name]} not found; "
+                          f"{_INSTALL_HINT[name]}")
+        else:
+            raise GLError("cannot start OpenGL: neither OSMesa nor EGL is installed; install one "
+                          "(Debian: apt-get install libosmesa6, or apt-get install libegl1 libegl-mesa0)")
     current = os.environ.get("PYOPENGL_PLATFORM")
     if "OpenGL" in sys.modules and current and current != name:
         raise GLError(f"OpenGL was already loaded with backend {current!r} in this process; "
@@ -115,7 +139,7 @@ class GLContext:
         except Exception as exc:  # the platform libraries raise many kinds of errors
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise GLError(f"cannot start OpenGL with backend {self.backend!r} ({first}); "
-                          f"{_INSTALL_HINT[self.backend]}") from exc
+                          f"{_INSTALL_HINT[self.backend]}") from None
 
     def render(self, scene, read_rect: tuple[int, int, int, int]) -> np.ndarray:
         """Render ``scene`` and return the float32 red channel of ``read_rect`` (x, y from the
