@@ -8,6 +8,7 @@ so ``DIR/scenario.toml`` reproduces an image set exactly.
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -133,7 +134,7 @@ class Scenario:
     def to_toml(self) -> str:
         import tomli_w
 
-        return tomli_w.dumps(self.to_dict())
+        return _compact_arrays(tomli_w.dumps(self.to_dict()))
 
     @classmethod
     def from_dict(cls, data: dict) -> "Scenario":
@@ -164,6 +165,16 @@ class Scenario:
             return cls.from_toml(text)
         except ScenarioError as exc:
             raise ScenarioError(f"{p}: {exc}") from None
+
+
+_NUMBER_ARRAY = re.compile(r"\[\n(?:[ \t]+[-+0-9.eEinfa]+,\n)+[ \t]*\]")
+
+
+def _compact_arrays(text: str) -> str:
+    """tomli-w puts every array element on its own line; put arrays of numbers on one line
+    (``[0.0, 1.5, 2.0]``), so that a point is one line and a scenario file reads like one."""
+    return _NUMBER_ARRAY.sub(lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(0)[2:-1].split("\n")
+                                                       if v.strip()) + "]", text)
 
 
 # --- plain <-> dataclass --------------------------------------------------------------------
