@@ -123,7 +123,7 @@ def _collinear(points: np.ndarray, tolerance_mm: float) -> bool:
 
 
 def _search(D_pts: np.ndarray, D_tool: np.ndarray, tolerance_mm, min_markers: int,
-            forbid: np.ndarray | None, allowed: np.ndarray | None) -> list[tuple]:
+            forbid: np.ndarray | None, allowed: np.ndarray | None, forbid_bits: list | None = None) -> list[tuple]:
     """All correspondences with the most markers (>= min_markers) consistent in distance.
 
     ``tolerance_mm`` is a scalar or an (M, M) matrix, one per pair of points.
@@ -150,7 +150,8 @@ def _search(D_pts: np.ndarray, D_tool: np.ndarray, tolerance_mm, min_markers: in
     # The tree runs on bit sets of points (Python ints): a node costs a few integer operations.
     compat_bits = _bits(compat[np.ix_(order, order)])               # [k][j][p] -> set of q
     cand_bits = _bits(cand0[order])                                  # [k] -> set of p
-    forbid_bits = _bits(~forbid) if forbid is not None else None    # [p] -> points usable with p
+    if forbid is not None and forbid_bits is None:
+        forbid_bits = _bits(~forbid)                                 # [p] -> points usable with p
     solutions: list[tuple] = []
     best = [min_markers]
     assign = [-1] * N
@@ -241,6 +242,10 @@ class ToolCatalog:
     n_sigma : float
         Where :func:`identify_tools` is given the points' covariance, each distance may also be off
         by ``n_sigma`` times its standard deviation.
+    gate_mm : float
+        Tracking gate: when a tool's markers were all known in the previous frame and each has
+        exactly one point within ``gate_mm`` of where it was, and those points fit the tool,
+        they are taken without a search (as a tracker does between frames). 0 always searches.
 
     Attributes
     ----------
@@ -260,6 +265,7 @@ class ToolCatalog:
     tolerance_mm: float = 1.0
     min_markers: int = 3
     n_sigma: float = 4.0
+    gate_mm: float = 10.0
     symmetries: dict = field(init=False, repr=False, compare=False)
     twins: tuple = field(init=False, repr=False, compare=False)
     _models: tuple = field(init=False, repr=False, compare=False)
@@ -277,6 +283,8 @@ class ToolCatalog:
             raise IdentifyError(f"min_markers must be an integer >= 3, got {self.min_markers!r}")
         if not (np.isfinite(self.n_sigma) and self.n_sigma >= 0):
             raise IdentifyError(f"n_sigma must be >= 0, got {self.n_sigma}")
+        if not (np.isfinite(self.gate_mm) and self.gate_mm >= 0):
+            raise IdentifyError(f"gate_mm must be >= 0 mm, got {self.gate_mm}")
         models = tuple(_model(t, self.tolerance_mm) for t in tools)
         sym = {t.name: tool_symmetries(t, self.tolerance_mm) for t in tools}
         twins = []
@@ -358,58 +366,89 @@ def _predicted_markers(tool: MarkerTool, previous) -> np.ndarray | None:
     return pts
 
 
+def _follow(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: ToolCatalog,
+            forbid, allowed, previous) -> ToolMatch | None:
+    """The tracking shortcut (see ``ToolCatalog.gate_mm``), or None where it does not apply."""
+    pred = _predicted_markers(model.tool, previous)
+    if pred is None or cat.gate_mm <= 0 or not np.all(np.isfinite(pred)):
+        return None
+    d = np.linalg.norm(points[None, :, :] - pred[:, None, :], axis=-1)       # (N, M)
+    near = (d <= cat.gate_mm) & allowed[None, :]
+    if not np.all(near.sum(axis=1) == 1):
+        return None
+    idx = np.argmax(near, axis=1)
+    if len(set(idx.tolist())) < len(idx) or (forbid is not None and forbid[np.ix_(idx, idx)].any()):
+        return None
+    err = np.abs(D_pts[np.ix_(idx, idx)] - model.D)
+    if np.any(err > (tol[np.ix_(idx, idx)] if np.ndim(tol) else tol)):
+        return None
+    if model.quads and not _handedness_ok(model, points, idx):
+        return None
+    n = len(idx)
+    rms = float(np.sqrt(np.sum(err ** 2) / (n * (n - 1))))
+    sym = cat.symmetries[model.tool.name]
+    return ToolMatch(model.tool.name, idx, ToolStatus.SYMMETRIC if sym else ToolStatus.OK, n, rms, len(sym) + 1)
+
+
 def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: ToolCatalog,
-          forbid, allowed, previous) -> ToolMatch:
+          forbid, allowed, previous, forbid_bits=None) -> ToolMatch:
     tool = model.tool
-    sols = _search(D_pts, model.D, tol, cat.min_markers, forbid, allowed)
+    sols = _search(D_pts, model.D, tol, cat.min_markers, forbid, allowed, forbid_bits)
     if not sols:
         return _not_found(tool)
     S = np.array(sols)                                   # (K, N)
     have = S >= 0
-    keep = [k for k in range(len(sols)) if not model.collinear(have[k])
+    N = len(model.D)
+    full = have.all(axis=1)
+    # A full marker set is never collinear (MarkerTool refuses it); a flat tool has no handedness.
+    keep = [k for k in range(len(sols)) if (full[k] or not model.collinear(have[k]))
             and (not model.quads or _handedness_ok(model, points, sols[k]))]
     if not keep:
         return _not_found(tool)
     if len(keep) < len(sols):
-        S, have, sols = S[keep], have[keep], [sols[k] for k in keep]
+        S, have, full, sols = S[keep], have[keep], full[keep], [sols[k] for k in keep]
     # Distance errors over the pairs of found markers (each pair counted twice below), in mm and
     # in units of their standard deviation: tol = tolerance_mm + n_sigma * sigma_pq, so
     # tol / n_sigma is sigma_pq with tolerance_mm / n_sigma as its floor.
     Si = np.maximum(S, 0)
-    pair = have[:, :, None] & have[:, None, :]
-    err2 = np.where(pair, (D_pts[Si[:, :, None], Si[:, None, :]] - model.D) ** 2, 0.0)
+    r, c = Si[:, :, None], Si[:, None, :]
+    err2 = (D_pts[r, c] - model.D) ** 2
+    if not full.all():
+        err2 *= have[:, :, None] & have[:, None, :]
     k_sigma = max(cat.n_sigma, 1.0)
-    s2 = (tol[Si[:, :, None], Si[:, None, :]] if np.ndim(tol) else tol) ** 2 / k_sigma ** 2
+    s2 = (tol[r, c] if np.ndim(tol) else tol) ** 2 / k_sigma ** 2
     chi2 = 0.5 * np.sum(err2 / s2, axis=(1, 2))
     n_found = have.sum(1)
     rms = np.sqrt(err2.sum((1, 2)) / (n_found * (n_found - 1)))
-    sets = [frozenset(p for p in s if p >= 0) for s in sols]
+    keys = np.sort(np.where(have, S, -1), axis=1)         # the point set of each solution
     best = int(np.argmin(chi2))
     # Fits worse than the best by less than k_sigma^2 in chi-square (one distance k_sigma
     # standard deviations off) cannot be told from it.
     close = chi2 < chi2[best] + k_sigma ** 2
-    same = [k for k in range(len(sols)) if sets[k] == sets[best] and close[k]]
+    on_best = np.all(keys == keys[best], axis=1)
+    same = np.flatnonzero(on_best & close)
     status = ToolStatus.OK
-    for k in range(len(sols)):
-        if close[k] and sets[k] != sets[best]:
-            # Another point set fits as well. It matters only if it moves some marker by more
-            # than the tolerance: a ghost of an ambiguous stereo pairing next to the true point
-            # gives the same pose within the noise.
-            # (Compared as sets: a symmetric tool may list the same points in another order.)
-            pb = np.array(sorted(sets[best]))
-            pk = np.array(sorted(sets[k] - sets[best]))
-            d = np.linalg.norm(points[pk][:, None, :] - points[pb][None, :, :], axis=-1)
-            lim = tol[pk[:, None], pb[None, :]] if np.ndim(tol) else tol
-            if not np.all(np.any(d <= lim, axis=1)):
-                status |= ToolStatus.AMBIGUOUS
-                break
+    best_set = set(keys[best][keys[best] >= 0].tolist())
+    for k in np.flatnonzero(close & ~on_best):
+        # Another point set fits as well. It matters only if it moves some marker by more than
+        # the tolerance: a ghost of an ambiguous stereo pairing next to the true point gives
+        # the same pose within the noise. (Compared as sets: a symmetric tool may list the
+        # same points in another order.)
+        pb = np.array(sorted(best_set))
+        pk = np.array(sorted(set(keys[k][keys[k] >= 0].tolist()) - best_set))
+        d = np.linalg.norm(points[pk][:, None, :] - points[pb][None, :, :], axis=-1)
+        lim = tol[pk[:, None], pb[None, :]] if np.ndim(tol) else tol
+        if not np.all(np.any(d <= lim, axis=1)):
+            status |= ToolStatus.AMBIGUOUS
+            break
     if len(same) > 1:
         pred = _predicted_markers(tool, previous)
         usable = None if pred is None else np.all(np.isfinite(pred), axis=1)
-        if usable is not None and all(np.sum(have[k] & usable) >= 2 for k in same):
-            cost = [np.sum(np.where((have[k] & usable)[:, None], points[Si[k]] - np.nan_to_num(pred), 0.0) ** 2)
-                    for k in same]
-            chosen = same[int(np.argmin(cost))]
+        if usable is not None and np.all(np.sum(have[same] & usable, axis=1) >= 2):
+            w = have[same] & usable                                        # (K', N)
+            diff = points[Si[same]] - np.where(usable[:, None], pred, 0.0)  # (K', N, 3)
+            cost = np.sum(np.where(w[:, :, None], diff, 0.0) ** 2, axis=(1, 2))
+            chosen = int(same[int(np.argmin(cost))])
             status |= ToolStatus.SYMMETRIC
         else:
             chosen = best
@@ -417,7 +456,7 @@ def _best(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: To
     else:
         chosen = best
     n = int(have[chosen].sum())
-    if n < len(model.D):
+    if n < N:
         status |= ToolStatus.PARTIAL
     return ToolMatch(tool.name, S[chosen].copy(), status, n, float(rms[chosen]), len(same))
 
@@ -438,7 +477,9 @@ def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: d
         Per tool name, the previous frame's ``T_cam1_tool`` as ``(R (3, 3), t (3,))``, or the
         previous positions of its markers (N, 3) (NaN where unknown), used to choose among the
         equivalent correspondences of a symmetric tool: the one that moves the markers least
-        from there (at least 2 markers known).
+        from there (at least 2 markers known). With all markers known, each point within
+        ``catalog.gate_mm`` of where its marker was is taken without a search, if that is
+        unique and fits the tool.
     covariance : (M, 3, 3) array, optional
         Covariance of each point, mm^2 (:func:`~tracksynth.triangulate.triangulation_covariance`).
         The distance between points p and q may then differ from the definition by
@@ -476,12 +517,20 @@ def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: d
             raise IdentifyError(f"sources must have one row per point ({M}), got {len(src)}")
         forbid = ((src[:, None, 0] == src[None, :, 0]) | (src[:, None, 1] == src[None, :, 1]))
         np.fill_diagonal(forbid, False)
+        if not forbid.any():
+            forbid = None
+    forbid_bits = None if forbid is None else _bits(~forbid)
     previous = previous or {}
     free = valid.copy()
     result: dict[str, ToolMatch] = {}
     pending = list(range(len(catalog.tools)))
-    matches = {i: _best(catalog._models[i], P, D, tol, catalog, forbid, free, previous.get(catalog.tools[i].name))
-               for i in pending}
+
+    def one(i: int) -> ToolMatch:
+        prev = previous.get(catalog.tools[i].name)
+        m = _follow(catalog._models[i], P, D, tol, catalog, forbid, free, prev)
+        return m if m is not None else _best(catalog._models[i], P, D, tol, catalog, forbid, free, prev, forbid_bits)
+
+    matches = {i: one(i) for i in pending}
     while pending:
         found = [i for i in pending if matches[i].found]
         if not found:
@@ -502,8 +551,7 @@ def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: d
                 if set(matches[i].index[matches[i].index >= 0]) == set(used) and matches[i].n_markers == m.n_markers:
                     # Another tool fits these very points as well (a twin definition).
                     result[m.tool] = m = dataclasses.replace(m, status=m.status | ToolStatus.AMBIGUOUS)
-                matches[i] = _best(catalog._models[i], P, D, tol, catalog, forbid, free,
-                                   previous.get(catalog.tools[i].name))
+                matches[i] = one(i)
     for i in pending:
         result[catalog.tools[i].name] = matches[i] if matches[i].found else _not_found(catalog.tools[i])
     return {name: result[name] for name in catalog.names}

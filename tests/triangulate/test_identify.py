@@ -172,3 +172,22 @@ def test_covariance_widens_the_tolerance_along_the_uncertain_direction():
     # Facing the cameras, the same 5 mm now lie across the line of sight: no such room.
     P_x = ASYM.markers + [0.0, 0.0, 2400.0] + [[2.5, 0, 0], [-2.5, 0, 0], [0, 0, 0], [0, 0, 0]]
     assert identify_tools(P_x, cat, covariance=C)["asym"].n_markers < 4
+
+
+def test_tracking_gate_follows_a_tool_from_where_it_was():
+    # Two copies of one tool: a search cannot tell them apart, the previous frame can.
+    R = Rotation.from_rotvec([0.1, 0.2, 0.3]).as_matrix()
+    A = ASYM.markers @ R.T + [0, 0, 1500]
+    P = np.vstack([ASYM.markers + [300, 0, 1500], A])
+    prev = {"asym": A + 4.0}                        # moved 7 mm since, inside the 10 mm gate
+    got = identify_tools(P, _catalog([ASYM]), previous=prev)["asym"]
+    np.testing.assert_array_equal(got.index, [4, 5, 6, 7])
+    assert got.status == ToolStatus.OK
+    assert identify_tools(P, _catalog([ASYM], gate_mm=0.0), previous=prev)["asym"].status == ToolStatus.AMBIGUOUS
+    # A second point inside the gate of a marker: no shortcut, the search decides (and flags).
+    P2 = np.vstack([P, A[0] + [3.0, 0, 0]])
+    assert identify_tools(P2, _catalog([ASYM]), previous=prev)["asym"].status & ToolStatus.AMBIGUOUS
+    # Outside the gate (moved 17 mm): searched.
+    assert identify_tools(P, _catalog([ASYM]), previous={"asym": A + 10.0})["asym"].status == ToolStatus.AMBIGUOUS
+    with pytest.raises(IdentifyError, match="gate_mm"):
+        ToolCatalog((ASYM,), gate_mm=-1.0)

@@ -81,11 +81,12 @@ def test_relative_pose_is_the_inverse_composition():
     np.testing.assert_allclose(t, T[:3, 3], atol=1e-9)
 
 
-def test_symmetric_tool_followed_through_a_full_turn():
+@pytest.mark.parametrize("gate_mm", [10.0, 0.0])   # the tracking gate, and the search alone
+def test_symmetric_tool_followed_through_a_full_turn(gate_mm):
     # tool2 is 4-fold symmetric: turning 10 degrees per frame about its normal, continuity must
     # follow it all the way round instead of snapping back every 45 degrees.
     rig = preset("vega")
-    tracker = Tracker(rig, _catalog(("tool2",)))
+    tracker = Tracker(rig, _catalog(("tool2",), gate_mm=gate_mm))
     tilt = Rotation.from_rotvec([0.3, 0.2, 0.0])
     t = np.array([250.0, 0.0, 1600.0])
     tracker.track(*_views(rig, TOOLS["tool2"].markers @ tilt.as_matrix().T + t),
