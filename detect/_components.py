@@ -87,7 +87,7 @@ def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
     wm = img.shape[1]
     rows, cols = np.divmod(idx, wm)
     gx, gy = cols + mosaic.x_off[cols], rows + mosaic.y_off[cols]
-    if not mosaic.whole:
+    if mosaic.shared:
         # Boxes one pixel apart share that pixel as ring: it touches two blobs, so, as within a
         # box, it belongs to neither (this keeps the result independent of the packing).
         g = gy * (int(gx.max()) + 1) + gx

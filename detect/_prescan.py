@@ -27,7 +27,8 @@ class Mosaic:
 
     ``image`` is the packed pixels (or the whole image, when ``whole``); ``valid`` marks packed
     pixels (None when whole); ``x_off[col]`` and ``y_off[col]`` add to a mosaic (col, row) to give
-    image coordinates.
+    image coordinates; ``shared`` says whether two grown boxes overlap (then an image pixel can
+    appear twice in the mosaic, as the ring of blobs one pixel apart in different boxes).
     """
 
     image: np.ndarray
@@ -35,17 +36,22 @@ class Mosaic:
     x_off: np.ndarray
     y_off: np.ndarray
     whole: bool
+    shared: bool = False
 
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Runs of True along the last axis of a (K, N) mask: (row, start, exclusive end) each."""
     k, n = mask.shape
-    pad = np.zeros((k, n + 2), np.int8)
-    pad[:, 1:-1] = mask
-    d = np.diff(pad, axis=1)
-    row, start = np.nonzero(d == 1)
-    end = np.nonzero(d == -1)[1]  # row-major order pairs every end with its start
-    return row, start, end
+    nz = np.flatnonzero(mask)
+    if nz.size == 0:
+        e = np.zeros(0, np.int64)
+        return e, e, e
+    # Index as if each row had one more (False) column, so no run continues across rows.
+    g = nz + nz // n
+    brk = np.flatnonzero(np.diff(g) != 1)
+    first = g[np.concatenate([[0], brk + 1])]
+    last = g[np.concatenate([brk, [g.size - 1]])]
+    return first // (n + 1), first % (n + 1), last % (n + 1) + 1
 
 
 def candidate_boxes(image: np.ndarray, level: float, row_max: np.ndarray | None = None) -> np.ndarray:
@@ -58,7 +64,9 @@ def candidate_boxes(image: np.ndarray, level: float, row_max: np.ndarray | None 
     if r0.size == 0:
         return np.zeros((0, 4), np.int64)
     # Column maxima band by band: a few thin slices, far cheaper than one reduceat over the frame.
-    colmax = np.stack([image[a:b].max(axis=0) for a, b in zip(r0.tolist(), r1.tolist())])
+    colmax = np.empty((r0.size, w), image.dtype)
+    for i, (a, b) in enumerate(zip(r0.tolist(), r1.tolist())):
+        np.max(image[a:b], axis=0, out=colmax[i])
     band, c0, c1 = _runs(colmax > level)
     return np.stack([np.maximum(r0[band] - 1, 0), np.minimum(r1[band] + 1, h),
                      np.maximum(c0 - 1, 0), np.minimum(c1 + 1, w)], axis=-1).astype(np.int64)
@@ -71,6 +79,13 @@ def pack(image: np.ndarray, boxes: np.ndarray) -> Mosaic:
     widths = boxes[:, 3] - boxes[:, 2]
     if boxes.shape[0] > _MAX_BOXES or (heights * widths).sum() > _MAX_FILL * h * w:
         return Mosaic(image, None, np.zeros(w, np.int64), np.zeros(w, np.int64), True)
+    y0, y1, x0, x1 = boxes.T
+    if boxes.shape[0] > 256:
+        shared = True  # not worth the pairwise test
+    else:
+        inter = ((y0[:, None] < y1[None, :]) & (y0[None, :] < y1[:, None])
+                 & (x0[:, None] < x1[None, :]) & (x0[None, :] < x1[:, None]))
+        shared = int(inter.sum()) > boxes.shape[0]  # more than each box with itself
     starts = np.concatenate([[0], np.cumsum(widths + 1)[:-1]])
     wm = int(starts[-1] + widths[-1])
     hm = int(heights.max())
@@ -83,4 +98,4 @@ def pack(image: np.ndarray, boxes: np.ndarray) -> Mosaic:
         valid[: y1 - y0, c:c + x1 - x0] = True
         x_off[c:c + x1 - x0] = x0 - c
         y_off[c:c + x1 - x0] = y0
-    return Mosaic(mosaic, valid, x_off, y_off, False)
+    return Mosaic(mosaic, valid, x_off, y_off, False, shared)

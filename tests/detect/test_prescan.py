@@ -2,7 +2,7 @@
 labelling the whole frame."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from tracksynth.detect import DetectorParams, detect_blobs
@@ -29,6 +29,8 @@ def _sorted(b):
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(blob, min_size=0, max_size=8), st.integers(0, 2 ** 16), st.sampled_from(["reject", "flag"]))
+# Found by this test: two boxes one row apart whose blobs share that row as ring.
+@example(blobs=[(0.0, 0.0, 3.0, 235.0), (0.0, 0.0, 6.0, 60.0)], seed=73, border="flag")
 def test_mosaic_equals_whole_frame_labelling(blobs, seed, border):
     img = _frame(blobs, seed)
     p = DetectorParams(border=border, min_area_px=1, min_circularity=0.0)
@@ -62,6 +64,17 @@ def test_boxes_hold_every_bright_pixel(blobs, seed):
             assert img[y0, x0:x1].max() <= level
         if x0 > 0:
             assert img[y0:y1, x0].max() <= level
+
+
+def test_boxes_one_pixel_apart_are_marked_shared():
+    img = np.full((20, 30), 8, np.uint8)
+    img[3:6, 3:8] = 200
+    img[7:9, 4:7] = 200  # one empty row between: the grown boxes overlap there
+    img[3:6, 20:25] = 200
+    m = _prescan.pack(img, _prescan.candidate_boxes(img, 100.0))
+    assert m.shared and not m.whole
+    img[7:9, 4:7] = 8
+    assert not _prescan.pack(img, _prescan.candidate_boxes(img, 100.0)).shared
 
 
 def test_dense_frames_fall_back_to_whole_frame_labelling():
