@@ -1,0 +1,212 @@
+"""`tracksynth track DIR`: DIR/detections.csv -> DIR/tracks.csv, the pose and tip of every tool in
+every frame, in camera-1 coordinates.
+
+Inputs: ``DIR/calibration.yaml`` (the rig), ``DIR/detections.csv`` (frame, camera, blob, u_px,
+v_px, area_px, peak, flags; ``camera`` 0 is camera 1, as in every CSV of an image set), and the
+tool definitions: the ``[[tools]]`` of ``DIR/scenario.toml`` or of ``--tools FILE.toml`` (the same
+tables: ``builtin = "tool1"``, or ``name``, ``markers_mm``, ``tip_mm``, ...). Frames listed in
+``DIR/frames.csv`` without any detection still get a row per tool (status NOT_FOUND).
+
+Output ``DIR/tracks.csv``: frame, tool, qw, qx, qy, qz, tx_mm, ty_mm, tz_mm, tip_x_mm, tip_y_mm,
+tip_z_mm, fre_mm, n_markers, status; ``T_cam1_tool`` as a unit quaternion (w >= 0) and a
+translation, NaN where the tool was not found; ``status`` the bits of
+:class:`tracksynth.triangulate.ToolStatus` (0 = tracked with every marker, 1 = not found,
+2 = markers missing, 4 = symmetric tool chosen by continuity, 8 = ambiguous, 16 = registration
+failed or FRE above the limit). It is written under a temporary name and renamed, so a failed
+run leaves no partial file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+EPILOG = """examples:
+  tracksynth track out/default                      # tools from out/default/scenario.toml
+  tracksynth track my_images --tools my_tools.toml  # any folder with calibration.yaml + detections.csv
+  tracksynth track out/default --weighted --centroid-sigma-px 0.05
+
+my_tools.toml:
+  [[tools]]
+  builtin = "tool1"
+  [[tools]]
+  name = "probe"
+  markers_mm = [[0, 0, 0], [50, 0, 0], [0, 40, 0], [30, 30, 20]]
+  tip_mm = [0, -150, 0]
+"""
+
+COLUMNS = ("frame", "tool", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm", "tip_x_mm", "tip_y_mm", "tip_z_mm",
+           "fre_mm", "n_markers", "status")
+DETECTION_COLUMNS = ("frame", "camera", "u_px", "v_px")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    from tracksynth.triangulate import METHODS, METRICS
+
+    p = subparsers.add_parser("track", help="tool poses and tips from DIR/detections.csv into DIR/tracks.csv",
+                              description=__doc__.split("\n\n")[0], epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dir", metavar="DIR", help="folder with calibration.yaml and detections.csv")
+    p.add_argument("--tools", metavar="FILE.toml", help="tool definitions (default: the [[tools]] of DIR/scenario.toml)")
+    p.add_argument("--method", choices=METHODS, default="dlt", help="triangulation (default: dlt)")
+    p.add_argument("--metric", choices=METRICS, default="sampson", help="epipolar distance (default: sampson)")
+    p.add_argument("--threshold-px", type=float, default=2.0, help="largest epipolar distance of a pair (default: 2)")
+    p.add_argument("--margin-px", type=float, default=1.0,
+                   help="how much farther every rival pairing must be (default: 1)")
+    p.add_argument("--tolerance-mm", type=float, default=1.0,
+                   help="inter-marker distance tolerance beyond the noise (default: 1)")
+    p.add_argument("--centroid-sigma-px", type=float, default=0.1,
+                   help="centroid noise per axis, widens the tolerance with depth (default: 0.1; 0 = off)")
+    p.add_argument("--weighted", action="store_true", help="register with the propagated marker covariances")
+    p.add_argument("--max-fre-mm", type=float, default=1.0, help="flag registrations with a larger FRE (default: 1)")
+    p.add_argument("--use-flagged", action="store_true",
+                   help="also use blobs flagged BORDER or MERGED (default: left out, their centroids are biased)")
+    p.set_defaults(func=track_command)
+    return p
+
+
+def _fail(msg: str):
+    from tracksynth.scene import TracksynthError
+
+    raise TracksynthError(msg)
+
+
+def load_tools(path: Path) -> tuple:
+    """The MarkerTools of the ``[[tools]]`` tables of a scenario or tools TOML file."""
+    from tracksynth.scene import Scenario, ScenarioError
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        _fail(f"{path}: cannot read ({exc.strerror})")
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        _fail(f"{path}: not valid TOML ({exc})")
+    if "tools" not in data:
+        _fail(f"{path}: no [[tools]] tables")
+    try:
+        tools = Scenario.from_dict({"tools": data["tools"]}).tools
+    except ScenarioError as exc:
+        _fail(f"{path}: {exc}")
+    if not tools:
+        _fail(f"{path}: [[tools]] is empty")
+    return tuple(ti.tool for ti in tools)
+
+
+def read_detections(path: Path, use_flagged: bool) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """``{frame: (uv camera 1 (N1, 2), uv camera 2 (N2, 2))}`` from detections.csv."""
+    from tracksynth.render.imageset import read_csv
+
+    if not path.is_file():
+        _fail(f"{path}: not found (run `tracksynth detect {path.parent}` first)")
+    cols = read_csv(path)
+    missing = [c for c in DETECTION_COLUMNS if c not in cols]
+    if missing:
+        _fail(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
+    n = len(cols["frame"])
+    frame, cam = cols["frame"], cols["camera"]
+    for name in ("frame", "camera"):
+        if n and cols[name].dtype.kind != "i":
+            _fail(f"{path}: column {name} must hold integers")
+    if n and not np.all(np.isin(cam, (0, 1))):
+        bad = int(np.flatnonzero(~np.isin(cam, (0, 1)))[0])
+        _fail(f"{path}: line {bad + 2}: camera must be 0 or 1, got {cam[bad]}")
+    uv = []
+    for name in ("u_px", "v_px"):
+        c = cols[name]
+        if n and c.dtype.kind not in "if":
+            _fail(f"{path}: column {name} must hold numbers")
+        uv.append(c.astype(float))
+    uv = np.stack(uv, axis=1).reshape(-1, 2)
+    keep = np.ones(n, bool)
+    if not use_flagged and "flags" in cols and n:
+        from tracksynth.detect import BlobFlag
+
+        flags = cols["flags"].astype(np.int64)
+        keep = (flags & int(BlobFlag.BORDER | BlobFlag.MERGED)) == 0
+    out: dict[int, tuple] = {}
+    for f in np.unique(frame):
+        sel = (frame == f) & keep
+        out[int(f)] = (uv[sel & (cam == 0)], uv[sel & (cam == 1)])
+    return out
+
+
+def _frames_listed(d: Path) -> list[int]:
+    p = d / "frames.csv"
+    if not p.is_file():
+        return []
+    from tracksynth.render.imageset import read_csv
+
+    cols = read_csv(p)
+    if "frame" not in cols or (len(cols["frame"]) and cols["frame"].dtype.kind != "i"):
+        _fail(f"{p}: needs an integer column frame")
+    return sorted(set(cols["frame"].tolist()))
+
+
+def _num(v: float, digits: int) -> str:
+    return "nan" if not np.isfinite(v) else f"{v + 0.0:.{digits}f}".replace("-0." + "0" * digits, "0." + "0" * digits)
+
+
+def tracks_csv(frames: list[int], results: list) -> bytes:
+    buf = io.StringIO()
+    buf.write(",".join(COLUMNS) + "\n")
+    for f, res in zip(frames, results):
+        for name, p in res.tools.items():
+            q, t, tip = p.quat_wxyz, p.t_mm, p.tip_mm
+            row = ([str(f), name] + [_num(x, 9) for x in q] + [_num(x, 6) for x in t] + [_num(x, 6) for x in tip]
+                   + [_num(p.fre_mm, 6), str(p.n_markers), str(int(p.status))])
+            buf.write(",".join(row) + "\n")
+    return buf.getvalue().encode()
+
+
+def track_command(args) -> str:
+    from tracksynth.render.imageset import read_calibration, write_bytes_atomic
+    from tracksynth.triangulate import ToolCatalog, ToolDefinitionWarning, Tracker, TrackerSettings, ToolStatus
+
+    d = Path(args.dir)
+    if not d.is_dir():
+        _fail(f"{d}: not a folder")
+    rig = read_calibration(d / "calibration.yaml")
+    tools = load_tools(Path(args.tools) if args.tools else d / "scenario.toml")
+    sigma = args.centroid_sigma_px if args.centroid_sigma_px and args.centroid_sigma_px > 0 else None
+    settings = TrackerSettings(threshold_px=args.threshold_px, margin_px=args.margin_px, metric=args.metric,
+                               method=args.method, centroid_sigma_px=sigma, weighted=args.weighted,
+                               max_fre_mm=args.max_fre_mm)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ToolDefinitionWarning)
+        catalog = ToolCatalog(tools, tolerance_mm=args.tolerance_mm)
+    notes = [str(w.message) for w in caught if issubclass(w.category, ToolDefinitionWarning)]
+    dets = read_detections(d / "detections.csv", args.use_flagged)
+    frames = sorted(set(dets) | set(_frames_listed(d)))
+    empty = (np.empty((0, 2)), np.empty((0, 2)))
+    tracker = Tracker(rig, catalog, settings)
+    t0 = time.perf_counter()
+    results = tracker.track_frames([dets.get(f, empty) for f in frames])
+    seconds = time.perf_counter() - t0
+    out = d / "tracks.csv"
+    write_bytes_atomic(out, tracks_csv(frames, results))
+
+    lines = [f"tracked {len(frames)} frames, {len(tools)} tool{'s' if len(tools) > 1 else ''} -> {out} "
+             f"({seconds:.2f} s, {len(frames) / max(seconds, 1e-9):.0f} frames/s)"]
+    for t in tools:
+        ps = [r.tools[t.name] for r in results]
+        found = [p for p in ps if p.found]
+        fre = np.mean([p.fre_mm for p in found]) if found else float("nan")
+        partial = sum(bool(p.status & ToolStatus.PARTIAL) for p in found)
+        amb = sum(bool(p.status & ToolStatus.AMBIGUOUS) for p in found)
+        bad = sum(bool(p.status & ToolStatus.REGISTRATION) for p in found)
+        lines.append(f"  {t.name:10s} found {len(found)}/{len(ps)}, mean FRE {fre:.3f} mm"
+                     + (f", {partial} with markers missing" if partial else "")
+                     + (f", {amb} ambiguous" if amb else "") + (f", {bad} with a poor registration" if bad else ""))
+    lines += [f"  note: {n}" for n in notes]
+    return "\n".join(lines)
