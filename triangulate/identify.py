@@ -20,9 +20,11 @@ the tool's previous pose, or its markers' previous positions, the correspondence
 markers least from there is taken (status ``SYMMETRIC``); this holds while the tool turns by less
 than half its symmetry angle between frames. Without one the choice is arbitrary and flagged
 ``AMBIGUOUS``. Another point set that fits as well and would move some marker by more than the
-tolerance is flagged ``AMBIGUOUS`` too. :class:`ToolCatalog` warns about symmetric tools and
-about pairs of tools that distances cannot tell apart (identical, or mirror twins) when it is
-built.
+tolerance is flagged ``AMBIGUOUS`` too. Between frames a tool whose markers each have exactly one
+point within ``ToolCatalog.gate_mm`` of where they were, fitting the tool, is followed without a
+search (the previous frame is then the evidence, as in a tracker's tracking mode); anything else
+is searched afresh. :class:`ToolCatalog` warns about symmetric tools and about pairs of tools
+that distances cannot tell apart (identical, or mirror twins) when it is built.
 """
 
 from __future__ import annotations
