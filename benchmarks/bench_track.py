@@ -95,8 +95,7 @@ def main(argv=None) -> None:
 
     def prime(tracker):
         # Continuity needs a start: the first frame's true poses, as after an initialisation.
-        tracker.reset()
-        tracker._previous.update({n: truth[0][n] for n in NAMES})
+        tracker.reset({n: truth[0][n] for n in NAMES})
 
     def best_rate(fn):
         rates = []

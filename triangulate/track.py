@@ -218,9 +218,10 @@ class Tracker:
         self.catalog = catalog
         self._previous: dict = {}
 
-    def reset(self) -> None:
-        """Forget the previous poses."""
-        self._previous = {}
+    def reset(self, previous: dict | None = None) -> None:
+        """Forget the previous poses, or start from ``previous`` (``{tool: (R, t)}``, known
+        ``T_cam1_tool``, e.g. from an initialisation of symmetric tools)."""
+        self._previous = dict(previous or {})
 
     def track(self, uv1_px, uv2_px, previous: dict | None = None) -> TrackResult:
         """Track one frame.

@@ -170,8 +170,8 @@ def test_track_frames_equals_frame_by_frame():
     frames, Rs, t = _turning_sequence(rig, noise_px=0.05)
     a = Tracker(rig, _catalog(("tool2",)))
     b = Tracker(rig, _catalog(("tool2",)))
-    a._previous = {"tool2": (Rs[0], t)}
-    b._previous = {"tool2": (Rs[0], t)}
+    a.reset({"tool2": (Rs[0], t)})
+    b.reset({"tool2": (Rs[0], t)})
     one = [a.track(*f) for f in frames]
     batch = b.track_frames(frames)
     for x, y, R in zip(one, batch, Rs):
