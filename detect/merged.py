@@ -12,7 +12,7 @@ elongated along the line between their centres: about ``r / sqrt(r^2 + d^2)`` fo
 radius ``r`` at separation ``d``. Without a camera the prediction is a circle.
 
 Sampling error, measured on exact box-sampled discs at random sub-pixel positions: the ratio of a
-single disc stays above 0.91 for radius 1.5 px, 0.95 for 2 px and 0.98 for 3 px, while a pair is
+single disc stays above 0.90 for radius 1.5 px, 0.95 for 2 px and 0.98 for 3 px, while a pair is
 below 0.88 from ``d = 0.4 r`` and below 0.85 from ``d = r / 2`` for any radius from 1.5 px; hence
 the default threshold of 0.9. Two markers closer than about a third of a radius are
 indistinguishable from one by shape (their merged centroid is then within ``r / 6`` of each), a

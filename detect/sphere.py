@@ -23,7 +23,8 @@ The inverse is ``p_c = (1 - t^2) p_e``.
 ``t`` needs no marker radius: it follows from the silhouette's size. With ``rho_c = |p_c|``,
 ``b^2 = t^2 / (1 - t^2)`` and ``a / b = sqrt(1 + rho_c^2 - t^2) / sqrt(1 - t^2)``, so the area is
 ``pi a b = pi t^2 sqrt(1 + rho_c^2 - t^2) / (1 - t^2)^(3/2)``, which :func:`t_squared_from_area`
-solves by fixed-point iteration (a contraction for any marker smaller than a tenth of the field).
+solves by fixed-point iteration (30 steps converge to rounding for t^2 up to 0.3, a sphere whose
+radius is half its depth, far beyond any marker; beyond that it reports failure).
 Given a depth estimate instead, ``t = r / C_z``.
 
 With lens distortion the correction works in undistorted normalised coordinates. The distorted
@@ -145,9 +146,13 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
     rho_e2 = (pe * pe).sum(-1)
     t2 = np.zeros(np.broadcast_shapes(an.shape, rho_e2.shape))
     with np.errstate(invalid="ignore", divide="ignore"):
-        for _ in range(iterations):
+        for _ in range(iterations):  # contraction factor ~1.5 t^2: a few steps for markers
             one = 1.0 - t2
-            t2 = an * one ** 1.5 / np.sqrt(1.0 + rho_e2 * one * one - t2)
+            new = an * one ** 1.5 / np.sqrt(1.0 + rho_e2 * one * one - t2)
+            done = np.all(np.abs(new - t2) <= 1e-14 * np.abs(new))
+            t2 = new
+            if done:
+                break
         one = 1.0 - t2
         resid = t2 * np.sqrt(1.0 + rho_e2 * one * one - t2) / one ** 1.5 - an
         bad = ~(np.isfinite(t2) & (t2 >= 0) & (t2 < 0.5) & (np.abs(resid) <= 1e-9 * np.maximum(an, 1e-300)))
@@ -224,7 +229,8 @@ def correct_sphere_bias(uv_px, camera: Camera, *, area_px=None, depth_mm=None, r
         # The distorted silhouette's centroid is not the image of the ellipse's centre, nor is
         # its area the ellipse's times the Jacobian at the centre: find the ellipse whose
         # distorted image has the measured centroid (and area). Both terms are second order in
-        # the blob's size, so each fixed-point step gains two orders.
+        # the blob's size, so each step gains two orders. The steps are Newton-like, with the
+        # distortion map's Jacobian (the centroid map's to first order): no further undistortion.
         for _ in range(3):
             ell = silhouette_shape(pe, t2)
             poly = camera.normalised_to_pixels(ell.boundary(boundary_points))
@@ -236,8 +242,8 @@ def correct_sphere_bias(uv_px, camera: Camera, *, area_px=None, depth_mm=None, r
             if area_px is not None:
                 # The area goes as t^2 to first order; the rescaling converges as the step does.
                 t2 = np.where(ok & (a_pred > 0), t2 * a_px / np.where(a_pred > 0, a_pred, 1.0), t2)
-            delta = g - camera.normalised_to_pixels(pe)
-            pe = camera.undistort_pixels(np.where(ok[:, None], uv - delta, 0.0))
+            step = np.linalg.solve(_jacobian(camera, pe), (uv - g)[..., None])[..., 0]
+            pe = np.where(ok[:, None], pe + step, 0.0)
     pc = pe * (1.0 - t2)[:, None]
     out = camera.normalised_to_pixels(pc)
     return np.where(ok[:, None], out, uv), ok

@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracksynth.detect import BlobFlag, DetectorParams, detect_blobs
+from tracksynth.detect import BlobFlag, detect_blobs
 from tracksynth.detect import merged as M
 from tracksynth.detect import synthetic as S
 from tracksynth.scene import Camera
