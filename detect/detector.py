@@ -26,7 +26,7 @@ from ._image import as_image, background
 from ._prescan import candidate_boxes, pack
 from .blobs import BlobFlag, Blobs
 from .errors import DetectError
-from .merged import axis_ratio, continuous_covariance, expected_covariance
+from .merged import axis_ratio, continuous_covariance, expected_covariance, merged_threshold
 from .params import DetectorParams
 from .sphere import correct_sphere_bias
 
@@ -138,7 +138,7 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
         ratio = axis_ratio(cov, expected_covariance(np.stack([u_w, v_w], -1), camera, moment_area))
     else:
         ratio = circ
-    flags[ratio < p.merged_axis_ratio] |= np.uint16(BlobFlag.MERGED)
+    flags[ratio < merged_threshold(p.merged_axis_ratio, cov)] |= np.uint16(BlobFlag.MERGED)
 
     u, v, flags = _centroids(p, img, mosaic, comp, sel, dark, flags)
     if p.bias_correction:

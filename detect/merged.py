@@ -12,11 +12,15 @@ elongated along the line between their centres: about ``r / sqrt(r^2 + d^2)`` fo
 radius ``r`` at separation ``d``. Without a camera the prediction is a circle.
 
 Sampling error, measured on exact box-sampled discs at random sub-pixel positions: the ratio of a
-single disc stays above 0.90 for radius 1.5 px, 0.95 for 2 px and 0.98 for 3 px, while a pair is
-below 0.88 from ``d = 0.4 r`` and below 0.85 from ``d = r / 2`` for any radius from 1.5 px; hence
-the default threshold of 0.9. Two markers closer than about a third of a radius are
-indistinguishable from one by shape (their merged centroid is then within ``r / 6`` of each), a
-limit of the image, not of the test.
+single disc of radius b falls short of 1 by up to about 0.2 / b^2 (0.09 at 1.5 px, 0.044 at 2 px,
+0.016 at 3 px), while a pair is below 0.88 from ``d = 0.4 r`` and below 0.85 from ``d = r / 2`` for
+any radius from 1.5 px. So a blob is flagged when its whitened ratio is below
+``merged_axis_ratio - 0.2 / b^2`` (default 0.9; ``b`` the moment ellipse's minor semi-axis, which
+for a pair is the discs' radius): with 1.5 DN of noise on a 200 DN marker no single disc of 1.5 px
+or more was flagged in 600 trials, and every pair at ``d >= r / 2`` of radius 2 px or more (at
+``d >= 0.75 r`` from 1.5 px) was. Two markers closer than that are indistinguishable from one by
+shape (their merged centroid is then within ``r / 4`` of each), a limit of the image, not of the
+test.
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ from .sphere import _jacobian, silhouette_shape, t_squared_from_area
 #: box-filtered image).
 PIXEL_VARIANCE = 1.0 / 12.0
 _MIN_VARIANCE = 1e-6
+#: A single box-sampled disc of radius b px falls short of axis ratio 1 by up to about
+#: SAMPLING_DEFICIT / b^2 (measured worst cases: 0.09 at 1.5 px, 0.044 at 2 px, 0.016 at 3 px).
+SAMPLING_DEFICIT = 0.2
 
 
 def continuous_covariance(cxx, cyy, cxy) -> np.ndarray:
@@ -61,6 +68,16 @@ def axis_ratio(cov: np.ndarray, expected: np.ndarray | None = None) -> np.ndarra
     lo, hi = tr / 2.0 - disc, tr / 2.0 + disc
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.sqrt(np.clip(lo / hi, 0.0, 1.0))
+
+
+def merged_threshold(axis_ratio_threshold: float, cov: np.ndarray) -> np.ndarray:
+    """(N,) per-blob threshold: ``axis_ratio_threshold`` lowered by the sampling deficit a single
+    disc of the blob's minor semi-axis ``b = 2 sqrt(lambda_min)`` can show, ``SAMPLING_DEFICIT / b^2``
+    (for two overlapping discs ``b`` is their radius)."""
+    tr = cov[..., 0, 0] + cov[..., 1, 1]
+    det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] ** 2
+    lam_min = np.maximum(tr / 2.0 - np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0)), _MIN_VARIANCE)
+    return axis_ratio_threshold - SAMPLING_DEFICIT / (4.0 * lam_min)
 
 
 def expected_covariance(uv_px: np.ndarray, camera: Camera, area_px: np.ndarray | None = None) -> np.ndarray:

@@ -65,7 +65,8 @@ class DetectorParams:
         Gaussian fit. The last two are per-blob Python loops, for comparison.
     merged_axis_ratio : float
         A blob whose moment ellipse, after removing the elongation a single sphere would show at
-        that place in the image (needs the camera), has an axis ratio below this is flagged
+        that place in the image (needs the camera), has an axis ratio below this, less the
+        sampling allowance ``0.2 / b^2`` of a blob of minor semi-axis ``b`` px, is flagged
         ``MERGED``: two overlapping markers, or one partly hidden. See
         :mod:`tracksynth.detect.merged`.
     bias_correction : bool

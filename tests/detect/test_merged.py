@@ -3,7 +3,7 @@ images of single spheres are not.
 
 Thresholds come from the criterion's own numbers (tracksynth.detect.merged docstring): a single
 box-sampled disc keeps a whitened axis ratio above 0.95 from r = 2 px, a pair is below 0.85 from
-d = r / 2; the default threshold 0.9 sits between.
+d = r / 2; the default threshold, 0.9 less 0.2 / r^2 (0.85 at 2 px), sits between.
 """
 
 import numpy as np
@@ -41,11 +41,13 @@ def test_overlapping_pairs_are_merged(off, r, d_over_r, angle):
 
 
 def test_noisy_single_markers_are_not_merged():
+    # Small markers with noise are where a fixed threshold gave false MERGED flags (a 2 px marker
+    # at 0.899 in a tracking benchmark): the size allowance must absorb them.
     rng = np.random.default_rng(4)
     flagged = 0
     for _ in range(100):
         c = rng.uniform(15.0, 16.0, 2)
-        r = rng.uniform(2.5, 5.0)
+        r = rng.uniform(1.5, 5.0)
         img = S.to_dn(S.discs_coverage((32, 32), c, r, 8), 200.0, 8.0, 2.0, rng, np.uint8)
         flagged += int(detect_blobs(img).has(BlobFlag.MERGED)[0])
     assert flagged == 0
