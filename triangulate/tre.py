@@ -287,11 +287,18 @@ def tip_in_crf_covariance(tool_markers, tip, R_ots_tool, crf_markers, tip_crf, R
         if np.any(ev <= 0):
             raise TREModelError("fle_cov_ots must be positive definite for weighted registration")
         W = V @ (T(V) / np.sqrt(ev)[..., :, None])  # Sigma^(-1/2), symmetric
-    # Each registration in its own X coordinates: FLE and weights rotated from OTS (eq. 8, 10).
-    cov_to_tool = tre_covariance(tool_markers, T(R_t) @ Sigma @ R_t, tip,
-                                 None if W is None else (W @ R_t)[..., None, :, :])
-    cov_oc = tre_covariance(crf_markers, T(R_c) @ Sigma @ R_c, tip_crf,
-                            None if W is None else (W @ R_c)[..., None, :, :])
+    def in_own_frame(markers, R, target):
+        # One registration in its own X coordinates: FLE and weights rotated from OTS (eqs. 8,
+        # 10), with an explicit fiducial axis so that batch axes of R and of the markers broadcast.
+        x = _fiducials(markers)
+        fle = (T(R) @ Sigma @ R)[..., None, :, :]
+        w = None if W is None else (W @ R)[..., None, :, :]
+        batch = np.broadcast_shapes(x.shape[:-2], fle.shape[:-3], np.shape(target)[:-1])
+        x = np.broadcast_to(x, batch + x.shape[-2:])
+        return tre_covariance(x, fle, target, w)
+
+    cov_to_tool = in_own_frame(tool_markers, R_t, tip)
+    cov_oc = in_own_frame(crf_markers, R_c, tip_crf)
     if pivot_cov is not None:
         cov_to_tool = cov_to_tool + _covariance("pivot_cov", pivot_cov, 1, np.ndim(pivot_cov))[..., 0, :, :]
     cov_to = R_t @ cov_to_tool @ T(R_t)  # eq. 6 with dr_y = 0, in OTS
