@@ -51,32 +51,32 @@ class Linear:
 
 @dataclass(frozen=True)
 class Pivot:
-    """The tool turns about a fixed point that its tip (``tip_mm``, tool frame) stays on.
-
-    ``rotvec_rad`` is the tool orientation at t = 0; it then turns at ``angular_velocity_rad_s``
-    for ``t`` in [0, ``period_s``/2] and back, a sweep that keeps the tool inside a cone.
+    """The tool turns about a fixed point that its tip (``tip_mm``, tool frame) stays on, as in
+    a pivot calibration: from the orientation ``rotvec_rad`` it is tilted by ``tilt_rad`` about
+    a horizontal axis of camera 1 (x-y plane) whose direction turns at ``precession_rad_s``, so
+    the tool sweeps a cone, a motion that determines the tip in every direction.
     """
 
     pivot_mm: tuple = (250.0, 100.0, 1500.0)
     tip_mm: tuple = (0.0, -85.0, 0.0)
-    rotvec_rad: tuple = (0.0, 0.0, 0.0)
-    angular_velocity_rad_s: tuple = (0.0, 0.5, 0.0)
-    period_s: float = 2.0
+    rotvec_rad: tuple = (3.141592653589793, 0.0, 0.0)
+    tilt_rad: float = 0.35
+    precession_rad_s: float = 3.0
+    phase_rad: float = 0.0
     kind = "pivot"
 
     def __post_init__(self):
-        for name, unit in (("pivot_mm", "mm"), ("tip_mm", "mm"), ("rotvec_rad", "rad"),
-                           ("angular_velocity_rad_s", "rad/s")):
+        for name, unit in (("pivot_mm", "mm"), ("tip_mm", "mm"), ("rotvec_rad", "rad")):
             object.__setattr__(self, name, check_vector(name, getattr(self, name), 3, unit=unit))
-        check_real("period_s", self.period_s, 0.0, 1e6, lo_open=True, unit="s")
+        check_real("tilt_rad", self.tilt_rad, 0.0, 1.5, unit="rad")
+        check_real("precession_rad_s", self.precession_rad_s, -1e3, 1e3, unit="rad/s")
+        check_real("phase_rad", self.phase_rad, -1e3, 1e3, unit="rad")
 
     def poses(self, t):
         t = np.asarray(t, dtype=float)
-        half = self.period_s / 2.0
-        phase = np.mod(t, self.period_s)
-        s = np.where(phase <= half, phase, self.period_s - phase)  # triangle wave, 0..half
-        w = np.asarray(self.angular_velocity_rad_s)
-        R = (Rotation.from_rotvec(s.reshape(-1, 1) * w) * Rotation.from_rotvec(self.rotvec_rad)).as_matrix()
+        phi = (self.phase_rad + self.precession_rad_s * t).reshape(-1)
+        axis = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=-1)
+        R = (Rotation.from_rotvec(self.tilt_rad * axis) * Rotation.from_rotvec(self.rotvec_rad)).as_matrix()
         R = R.reshape(t.shape + (3, 3))
         p = np.asarray(self.pivot_mm) - R @ np.asarray(self.tip_mm)
         return R, p

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from tracksynth.scene import (Camera, Keyframes, Linear, Pivot, Pose, Scenario, ScenarioError, Static, Stray,
                               ToolBody, ToolInstance, builtin_tool, default_scenario, preset)
@@ -76,10 +77,13 @@ def test_motions():
     np.testing.assert_allclose(R[0], Pose((0.1, 0.2, 0.3)).R, atol=1e-12)
     angle = np.arccos((np.trace(R[-1] @ R[0].T) - 1) / 2)
     assert angle == pytest.approx(0.5)
-    piv = Pivot(pivot_mm=(10.0, 20.0, 1500.0), tip_mm=(0.0, -85.0, 0.0), angular_velocity_rad_s=(0.3, 0.4, 0.0))
+    piv = Pivot(pivot_mm=(10.0, 20.0, 1500.0), tip_mm=(0.0, -85.0, 0.0), tilt_rad=0.3, precession_rad_s=2.0)
     R, p = piv.poses(t)
     tip = np.einsum("nij,j->ni", R, piv.tip_mm) + p
     np.testing.assert_allclose(tip, np.broadcast_to(piv.pivot_mm, tip.shape), atol=1e-9)
+    # every pose is tilted by tilt_rad from the cone's axis
+    tilt = Rotation.from_matrix(R) * Rotation.from_rotvec(piv.rotvec_rad).inv()
+    np.testing.assert_allclose(tilt.magnitude(), 0.3, atol=1e-12)
     key = Keyframes((0.0, 2.0), ((0, 0, 1000), (20, 0, 1000)), ((0, 0, 0), (0, 0.4, 0)))
     R, p = key.poses(np.array([-1.0, 1.0, 3.0]))
     np.testing.assert_allclose(p[:, 0], [0.0, 10.0, 20.0])

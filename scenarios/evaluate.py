@@ -1,0 +1,218 @@
+"""Tracked poses against the ground truth of an image set.
+
+Which instant is the truth when the two cameras are not simultaneous is the user's choice:
+``camera1`` (camera 1's mid-exposure time), ``camera2`` (camera 2's), or ``midpoint`` (the
+middle of the two, as seed 000's simulations use). The truth comes from the scenario's motion
+at that instant when the set has its ``scenario.toml``, else from ``poses.csv`` (camera rows,
+and a slerp halfway between them for the midpoint).
+
+Errors per frame and tool, all in mm or degrees: ``pos`` the tool origin, ``rot`` the rotation
+angle of ``R_est R_true^T``, ``tip`` the tool tip (camera-1 frame), ``marker`` the RMS over the
+tool's markers, and with a reference tool ``tip_crf``, the tip in the reference tool's frame.
+
+A symmetric tool (tool 1's rectangle, tool 2's square) has several poses that put its markers in
+the same places; no tracker can tell them apart from the markers, so ``pos`` and ``rot`` are
+taken against the nearest of them and ``sym`` says which (0: the true one). ``tip`` is always
+against the true tip: a wrong choice moves it, and that is a real error of the tracker.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from tracksynth.scene import TracksynthError
+
+TRUTHS = ("camera1", "camera2", "midpoint")
+TRUTH_TEXT = {
+    "camera1": "camera 1's mid-exposure time",
+    "camera2": "camera 2's mid-exposure time",
+    "midpoint": "the midpoint of the two cameras' mid-exposure times",
+}
+COLUMNS = ("frame", "tool", "status", "found", "t_truth_s", "pos_err_mm", "rot_err_deg", "sym", "tip_err_mm",
+           "tip_ex_mm", "tip_ey_mm", "tip_ez_mm", "marker_rms_mm", "tip_crf_err_mm", "fre_mm", "n_markers")
+
+
+def symmetry_transforms(tool) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Rigid transforms ``T_tool_tool'`` (R, t) that map the tool's markers onto themselves:
+    the identity first, then one per marker symmetry."""
+    from tracksynth.triangulate import tool_symmetries
+    from tracksynth.triangulate.registration import register
+
+    out = [(np.eye(3), np.zeros(3))]
+    m = tool.markers
+    for perm in tool_symmetries(tool):
+        target = np.empty_like(m)
+        target[list(perm)] = m  # marker k lands on marker perm[k]
+        reg = register(m, target)
+        out.append((np.asarray(reg.R), np.asarray(reg.t)))
+    return out
+
+
+class EvaluationError(TracksynthError):
+    """Tracks or ground truth missing or inconsistent."""
+
+
+@dataclass
+class Evaluation:
+    truth: str
+    reference: str | None
+    rows: list = field(default_factory=list)
+
+    def column(self, name: str, tool: str | None = None) -> np.ndarray:
+        i = COLUMNS.index(name)
+        return np.array([r[i] for r in self.rows if tool is None or r[1] == tool])
+
+    def summary(self) -> dict:
+        out = {"truth": self.truth, "truth_is": TRUTH_TEXT[self.truth], "reference": self.reference, "tools": {}}
+        for tool in dict.fromkeys(r[1] for r in self.rows):
+            found = self.column("found", tool).astype(bool)
+            entry = {"frames": int(found.size), "found": int(found.sum())}
+            for name in ("pos_err_mm", "rot_err_deg", "tip_err_mm", "marker_rms_mm", "tip_crf_err_mm"):
+                v = self.column(name, tool)[found]
+                v = v[np.isfinite(v)]
+                if v.size:
+                    entry[name] = {"rms": float(np.sqrt(np.mean(v ** 2))), "mean": float(v.mean()),
+                                   "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+            out["tools"][tool] = entry
+        return out
+
+
+def truth_poses(image_set, truth: str) -> tuple[dict, dict]:
+    """``({frame: t_truth_s}, {(frame, tool): (R (3, 3), t (3,))})`` of T_cam1_tool at the truth
+    instant of every frame."""
+    if truth not in TRUTHS:
+        raise EvaluationError(f"truth must be one of {', '.join(TRUTHS)}, got {truth!r}")
+    times = {}
+    for e in image_set.entries:
+        times.setdefault(e.frame, [np.nan, np.nan])[e.camera] = e.t_exposure_start_s + 0.5 * e.exposure_s
+    t_truth = {f: (c[0] if truth == "camera1" else c[1] if truth == "camera2" else 0.5 * (c[0] + c[1]))
+               for f, c in times.items()}
+    poses = {}
+    sc = image_set.scenario
+    if sc is not None and sc.tools:
+        frames = sorted(t_truth)
+        t = np.array([t_truth[f] for f in frames])
+        for ti in sc.tools:
+            R, p = ti.motion.poses(t)
+            for k, f in enumerate(frames):
+                poses[(f, ti.tool.name)] = (R[k], p[k])
+        return t_truth, poses
+    cols = image_set.ground_truth("poses")
+    rows = {}
+    for i in range(len(cols["frame"])):
+        q = [cols[k][i] for k in ("qx", "qy", "qz", "qw")]
+        rows[(int(cols["frame"][i]), str(cols["tool"][i]), int(cols["camera"][i]))] = (
+            Rotation.from_quat(q), np.array([cols[k][i] for k in ("tx_mm", "ty_mm", "tz_mm")]))
+    for (f, tool, cam) in list(rows):
+        if cam != 0:
+            continue
+        r0, p0 = rows[(f, tool, 0)]
+        r1, p1 = rows.get((f, tool, 1), (r0, p0))
+        if truth == "camera1":
+            poses[(f, tool)] = (r0.as_matrix(), p0)
+        elif truth == "camera2":
+            poses[(f, tool)] = (r1.as_matrix(), p1)
+        else:
+            mid = Slerp([0.0, 1.0], Rotation.concatenate([r0, r1]))(0.5)
+            poses[(f, tool)] = (mid.as_matrix(), 0.5 * (p0 + p1))
+    return t_truth, poses
+
+
+def read_tracks(path: Path) -> dict:
+    from tracksynth.render.imageset import read_csv
+
+    if not path.is_file():
+        raise EvaluationError(f"{path}: not found (run `tracksynth track {path.parent}` first)")
+    cols = read_csv(path)
+    need = ("frame", "tool", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm", "tip_x_mm", "tip_y_mm", "tip_z_mm",
+            "fre_mm", "n_markers", "status")
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise EvaluationError(f"{path}: missing column {missing[0]}")
+    return cols
+
+
+def evaluate(image_set, tracks: dict, tools: dict, truth: str = "midpoint", reference: str | None = None) -> Evaluation:
+    """Compare ``tracks`` (columns of tracks.csv) with the truth of ``image_set``.
+
+    ``tools`` maps tool names to MarkerTools (markers and tip in the tool frame).
+    """
+    if reference is not None and reference not in tools:
+        raise EvaluationError(f"reference tool {reference!r} is not among the tools ({', '.join(tools)})")
+    t_truth, truth_T = truth_poses(image_set, truth)
+    sym = {name: symmetry_transforms(tool) for name, tool in tools.items()}
+    ev = Evaluation(truth, reference)
+    n = len(tracks["frame"])
+    est = {}
+    for i in range(n):
+        f, tool = int(tracks["frame"][i]), str(tracks["tool"][i])
+        q = np.array([tracks[k][i] for k in ("qx", "qy", "qz", "qw")], float)
+        t = np.array([tracks[k][i] for k in ("tx_mm", "ty_mm", "tz_mm")], float)
+        tip = np.array([tracks[k][i] for k in ("tip_x_mm", "tip_y_mm", "tip_z_mm")], float)
+        found = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(t)))
+        R = Rotation.from_quat(q).as_matrix() if found else np.full((3, 3), np.nan)
+        est[(f, tool)] = (R, t, tip, found, float(tracks["fre_mm"][i]), int(tracks["n_markers"][i]),
+                          int(tracks["status"][i]))
+    for (f, tool), (R, t, tip, found, fre, n_markers, status) in sorted(est.items()):
+        if tool not in tools:
+            raise EvaluationError(f"tracks name tool {tool!r}, which the image set does not define")
+        if (f, tool) not in truth_T:
+            raise EvaluationError(f"no ground truth for frame {f}, tool {tool!r}")
+        Rt, pt = truth_T[(f, tool)]
+        mt = tools[tool]
+        tip_true = Rt @ mt.tip + pt
+        nan = float("nan")
+        k_sym = -1
+        if found:
+            # the equivalent true pose nearest the estimate: T_true @ S for the tool's symmetries S
+            angles = [Rotation.from_matrix(R @ (Rt @ Rs).T).magnitude() for Rs, _ in sym[tool]]
+            k_sym = int(np.argmin(angles))
+            Rs, ts = sym[tool][k_sym]
+            rot = float(np.degrees(angles[k_sym]))
+            pos = float(np.linalg.norm(t - (Rt @ ts + pt)))
+            e_tip = tip - tip_true
+            markers_est = mt.markers @ R.T + t
+            markers_true = mt.markers @ (Rt @ Rs).T + (Rt @ ts + pt)  # the same places, in the chosen order
+            marker_rms = float(np.sqrt(np.mean(np.sum((markers_est - markers_true) ** 2, axis=1))))
+        else:
+            rot, e_tip, marker_rms, pos = nan, np.full(3, nan), nan, nan
+        tip_crf = nan
+        if reference is not None and found and tool != reference and est.get((f, reference), (0, 0, 0, False))[3]:
+            Rc, tc = est[(f, reference)][:2]
+            Rct, tct = truth_T[(f, reference)]
+            tip_crf = float(np.linalg.norm(Rc.T @ (tip - tc) - Rct.T @ (tip_true - tct)))
+        ev.rows.append((f, tool, status, int(found), t_truth[f], pos, rot, k_sym,
+                        float(np.linalg.norm(e_tip)) if found else nan,
+                        *e_tip, marker_rms, tip_crf, fre, n_markers))
+    return ev
+
+
+def write_evaluation(ev: Evaluation, out_dir: Path) -> tuple[Path, Path]:
+    from tracksynth.render.imageset import _csv_bytes, write_bytes_atomic
+
+    csv_path, json_path = out_dir / "evaluation.csv", out_dir / "evaluation.json"
+    write_bytes_atomic(csv_path, _csv_bytes(COLUMNS, ev.rows))
+    write_bytes_atomic(json_path, (json.dumps(ev.summary(), indent=2) + "\n").encode())
+    return csv_path, json_path
+
+
+def summary_text(ev: Evaluation) -> str:
+    s = ev.summary()
+    lines = [f"truth: {s['truth_is']}" + (f"; reference tool {s['reference']}" if s["reference"] else "")]
+    head = f"{'tool':10s} {'found':>9s} {'pos RMS':>9s} {'rot RMS':>9s} {'tip RMS':>9s} {'tip max':>9s}"
+    if s["reference"]:
+        head += f" {'tip/CRF RMS':>12s}"
+    lines.append(head)
+    for tool, e in s["tools"].items():
+        g = lambda k, m="rms": e[k][m] if k in e else float("nan")
+        line = (f"{tool:10s} {e['found']:4d}/{e['frames']:<4d} {g('pos_err_mm'):7.3f}mm {g('rot_err_deg'):7.3f}° "
+                f"{g('tip_err_mm'):7.3f}mm {g('tip_err_mm', 'max'):7.3f}mm")
+        if s["reference"]:
+            line += f" {g('tip_crf_err_mm'):10.3f}mm"
+        lines.append(line)
+    return "\n".join(lines)

@@ -1,0 +1,41 @@
+"""`tracksynth evaluate DIR`: DIR/tracks.csv against DIR's ground truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+EPILOG = """examples:
+  tracksynth evaluate out/default                      # truth at the midpoint of the two exposures
+  tracksynth evaluate out/default --truth camera1      # truth at camera 1's mid-exposure time
+  tracksynth evaluate out/crf --reference crf64        # tip errors also in the reference tool's frame
+"""
+
+
+def add_parser(subparsers):
+    from .evaluate import TRUTHS
+
+    p = subparsers.add_parser("evaluate", help="compare DIR/tracks.csv with the ground truth",
+                              description=__doc__.split(":", 1)[1].strip(), epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dir", metavar="DIR", help="a tracksynth image set with tracks.csv")
+    p.add_argument("--truth", choices=TRUTHS, default="midpoint",
+                   help="which instant is the truth (default: midpoint of the two cameras' mid-exposure times)")
+    p.add_argument("--reference", metavar="TOOL", help="reference tool (CRF) for relative errors")
+    p.set_defaults(func=evaluate_command)
+    return p
+
+
+def evaluate_command(args) -> str:
+    from tracksynth.render.imageset import ImageSet
+
+    from .evaluate import EvaluationError, evaluate, read_tracks, summary_text, write_evaluation
+
+    d = Path(args.dir)
+    s = ImageSet.open(d)
+    if s.scenario is None:
+        raise EvaluationError(f"{d}: no scenario.toml, so no tool definitions to evaluate against")
+    tools = {ti.tool.name: ti.tool for ti in s.scenario.tools}
+    ev = evaluate(s, read_tracks(d / "tracks.csv"), tools, args.truth, args.reference)
+    csv_path, json_path = write_evaluation(ev, d)
+    return f"{summary_text(ev)}\nwrote {csv_path} and {json_path}"
