@@ -274,12 +274,13 @@ def _register_chunk(src, tgt, M, homogeneous, max_iter, tol):
     R = _horn(S, lam0)
     degenerate = coincident | ~_positive_definite(_rotation_hessian(_sym(_mm(R, S))))
 
-    if M is None or homogeneous:
-        Mh = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, 1)) if M is None else _soa(M[:, 0])
-        if M is not None:
-            degenerate |= ~_positive_definite(Mh) | ~_positive_definite(_hgn(Mh, _mm(_mm(R, Pxx), _T(R))))
+    tau = np.zeros((3, b))
+    if M is None:
+        R, converged = _newton_unweighted(R, S, max_iter, tol, skip=degenerate | ~finite)
+    elif homogeneous:
+        Mh = _soa(M[:, 0])
+        degenerate |= ~_positive_definite(Mh) | ~_positive_definite(_hgn(Mh, _mm(_mm(R, Pxx), _T(R))))
         R, converged = _newton_homogeneous(R, Pxx, S, Mh, max_iter, tol, skip=degenerate | ~finite)
-        tau = np.zeros((3, b))
     else:
         R, tau, converged, degen_w = _newton_general(R, xs, ys, M, max_iter, tol, skip=degenerate | ~finite)
         degenerate |= degen_w
@@ -288,7 +289,23 @@ def _register_chunk(src, tgt, M, homogeneous, max_iter, tol):
     t = ybar + L[:, None] * tau.T - np.einsum("bij,bj->bi", R_aos, np.broadcast_to(xbar, (b, 3)))
     status[finite & degenerate] = RegistrationStatus.DEGENERATE
     status[finite & ~degenerate & ~converged] = RegistrationStatus.NOT_CONVERGED
-    return R_aos, t, fre(R_aos, t, src, tgt), status
+    if M is None or homogeneous:
+        # With the translation zero in centred coordinates, sum |R x - y|^2 follows from the
+        # moments: tr Pxx + sum |y|^2 - 2 tr(R S), O(1) terms in units of the spread. Where the
+        # fit is so close that this difference loses digits (FRE below 1e-3 of the spread), the
+        # residuals are summed directly instead.
+        ss = _tr(Pxx) + np.sum(ys * ys, axis=(1, 2)) - 2.0 * _tr(_mm(R, S))
+        fre_ = L * np.sqrt(np.maximum(ss, 0.0) / n)
+        close = ss < 1e-6 * n
+        if close.any():
+            fre_[close] = fre(R_aos[close], t[close], _take_rows(src, close), _take_rows(tgt, close))
+    else:
+        fre_ = fre(R_aos, t, src, tgt)
+    return R_aos, t, fre_, status
+
+
+def _take_rows(a, mask):
+    return a if a.shape[0] == 1 else a[mask]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -391,16 +408,27 @@ def _cap(w, limit=1.0):
     return w * np.where(th > limit, limit / np.where(th > 0, th, 1.0), 1.0)
 
 
-def _adj4(A):
-    """Adjugate and determinant of (4, 4, ...) by Laplace expansion in 2x2 minors of the first
-    two and the last two rows."""
+def _minors4(A):
+    """2x2 minors of the first two (s) and the last two (c) rows of (4, 4, ...), by column pairs."""
     (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = A
-    s0, s1, s2 = a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03
-    s3, s4, s5 = a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03
-    c5, c4, c3 = a22 * a33 - a32 * a23, a21 * a33 - a31 * a23, a21 * a32 - a31 * a22
-    c2, c1, c0 = a20 * a33 - a30 * a23, a20 * a32 - a30 * a22, a20 * a31 - a30 * a21
-    det = s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
-    adj = np.array([
+    s = (a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03,
+         a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03)
+    c = (a20 * a31 - a30 * a21, a20 * a32 - a30 * a22, a20 * a33 - a30 * a23,
+         a21 * a32 - a31 * a22, a21 * a33 - a31 * a23, a22 * a33 - a32 * a23)
+    return s, c
+
+
+def _det4(A):
+    """Determinant of (4, 4, ...) by Laplace expansion in 2x2 minors."""
+    (s0, s1, s2, s3, s4, s5), (c0, c1, c2, c3, c4, c5) = _minors4(A)
+    return s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
+
+
+def _adj4(A):
+    """Adjugate of (4, 4, ...) from the same 2x2 minors."""
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = A
+    (s0, s1, s2, s3, s4, s5), (c0, c1, c2, c3, c4, c5) = _minors4(A)
+    return np.array([
         [a11 * c5 - a12 * c4 + a13 * c3, -a01 * c5 + a02 * c4 - a03 * c3,
          a31 * s5 - a32 * s4 + a33 * s3, -a21 * s5 + a22 * s4 - a23 * s3],
         [-a10 * c5 + a12 * c2 - a13 * c1, a00 * c5 - a02 * c2 + a03 * c1,
@@ -410,7 +438,6 @@ def _adj4(A):
         [-a10 * c3 + a11 * c1 - a12 * c0, a00 * c3 - a01 * c1 + a02 * c0,
          -a30 * s3 + a31 * s1 - a32 * s0, a20 * s3 - a21 * s1 + a22 * s0],
     ])
-    return adj, det
 
 
 def _horn(S, lam0):
@@ -431,7 +458,7 @@ def _horn(S, lam0):
     ])
     c2 = -2.0 * np.sum(S * S, axis=(0, 1))
     c1 = -8.0 * _det3(S)
-    c0 = _adj4(N)[1]
+    c0 = _det4(N)
     lam = lam0.copy()
     for _ in range(60):
         p = ((lam * lam + c2) * lam + c1) * lam + c0
@@ -441,7 +468,7 @@ def _horn(S, lam0):
         if not np.any(np.abs(step) > 1e-15 * np.maximum(lam0, 1e-300)):
             break
     A = N - lam * np.eye(4).reshape(4, 4, 1)
-    adj = _adj4(A)[0]
+    adj = _adj4(A)
     diag = np.abs(np.array([adj[k, k] for k in range(4)]))
     k = np.argmax(diag, axis=0)
     q = np.take_along_axis(adj, k[None, None, :], axis=1)[:, 0]  # column k of adj
@@ -472,6 +499,26 @@ def _converged(step, prev, newton, tol):
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         predicted = step * (step / prev) ** 2
     return (step <= tol) | (newton & (step < 1e-4) & (step < prev) & (predicted <= tol))
+
+
+def _newton_unweighted(R, S, max_iter, tol, skip):
+    """Newton polish of Horn's rotation on ``-tr(R S)``: with ``K = R S`` the gradient is
+    ``-axial(K)`` and the Hessian ``tr(K) I - sym(K)`` (the weighted iteration with M = I, whose
+    other terms cancel). From Horn's solution the first step is at rounding level."""
+    converged = skip.copy()
+    prev = np.full(R.shape[-1], np.nan)
+    for _ in range(max_iter):
+        K = _mm(R, S)
+        H = _rotation_hessian(_sym(K))
+        newton = _positive_definite(H)
+        w = np.where(converged | ~newton, 0.0, _cap(_solve3(H, _axial(K))))
+        R = _mm(_rodrigues(w), R)
+        step = np.sqrt(np.sum(w * w, axis=0))
+        converged |= _converged(step, prev, newton, tol)
+        prev = step
+        if converged.all():
+            break
+    return R, converged
 
 
 def _newton_homogeneous(R, Pxx, S, M, max_iter, tol, skip):

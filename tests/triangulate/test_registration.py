@@ -229,3 +229,24 @@ def test_large_batches_are_processed_in_chunks_identically():
     part = register(TOOL1, y[-3:], W_FLE)
     np.testing.assert_allclose(big.R[-3:], part.R, atol=1e-15)
     assert np.all(big.ok)
+
+
+def test_newton_polish_converges_from_a_rotation_far_from_the_optimum():
+    # From Horn's closed form the polish only confirms convergence; start it 0.3 rad away so that
+    # a wrong gradient or Hessian would show (private helpers, moment form: (3, 3, batch)).
+    from tracksynth.triangulate import registration as reg_mod
+
+    rng = np.random.default_rng(13)
+    x = TOOL1 - TOOL1.mean(0)
+    y = x @ Rotation.from_rotvec([0.2, -0.4, 0.9]).as_matrix().T + rng.normal(size=(3, 4, 3))
+    y -= y.mean(1, keepdims=True)
+    S = np.moveaxis(np.einsum("ni,bnj->bij", x, y), 0, -1)
+    R_opt = np.stack([_umeyama(x, yb)[0] for yb in y])
+    R0 = np.moveaxis(Rotation.from_rotvec([0.3, 0.0, 0.0]).as_matrix() @ R_opt, 0, -1)
+    skip = np.zeros(3, bool)
+    R1, ok1 = reg_mod._newton_unweighted(R0, S, 50, 1e-12, skip)
+    Pxx = (x.T @ x)[:, :, None]
+    R2, ok2 = reg_mod._newton_homogeneous(R0, Pxx, S, np.eye(3)[:, :, None], 50, 1e-12, skip)
+    assert ok1.all() and ok2.all()
+    np.testing.assert_allclose(np.moveaxis(R1, -1, 0), R_opt, atol=1e-12)
+    np.testing.assert_allclose(np.moveaxis(R2, -1, 0), R_opt, atol=1e-12)
