@@ -9,7 +9,10 @@ from .identify import (IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolMa
                        tool_symmetries)
 from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
 from .pivot import PivotError, PivotResult, pivot_calibration
+from .registration import Registration, RegistrationError, RegistrationStatus, fre, register
+from .timing import TimingModelError, first_order_error, observed_error, observed_error_pinhole
 from .track import ToolPose, TrackError, Tracker, TrackerSettings, TrackResult, relative_pose
+from .tre import TipInCrf, TREModelError, fwm_tre_rms, tip_in_crf_covariance, tre_covariance, ttre_covariance
 from .triangulation import (METHODS, StereoGeometry, Triangulated, TriangulationError, fundamental_matrix,
                             projection_matrices, reprojection_error, triangulate, triangulate_rig,
                             triangulation_covariance, triangulation_jacobian, undistort_points)
@@ -21,6 +24,12 @@ __all__ = [
     "METRICS", "MatchingError", "StereoMatches", "epipolar_distance", "match_stereo",
     # pivot
     "PivotError", "PivotResult", "pivot_calibration",
+    # registration
+    "Registration", "RegistrationError", "RegistrationStatus", "fre", "register",
+    # timing (seed 000)
+    "TimingModelError", "first_order_error", "observed_error", "observed_error_pinhole",
+    # tre (seed 001)
+    "TipInCrf", "TREModelError", "fwm_tre_rms", "tip_in_crf_covariance", "tre_covariance", "ttre_covariance",
     # track
     "TrackError", "Tracker", "TrackerSettings", "TrackResult", "ToolPose", "relative_pose",
     # triangulation
