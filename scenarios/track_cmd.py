@@ -64,6 +64,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="centroid noise per axis, widens the tolerance with depth (default: 0.1; 0 = off)")
     p.add_argument("--weighted", action="store_true", help="register with the propagated marker covariances")
     p.add_argument("--max-fre-mm", type=float, default=1.0, help="flag registrations with a larger FRE (default: 1)")
+    p.add_argument("--init-from-truth", action="store_true",
+                   help="start from the true poses of the first frame (DIR/poses.csv), as a real system is "
+                        "initialised: without it a symmetric tool's first pose is a guess")
     p.add_argument("--use-flagged", action="store_true",
                    help="also use blobs flagged BORDER or MERGED (default: left out, their centroids are biased)")
     p.set_defaults(func=track_command)
@@ -153,6 +156,26 @@ def _frames_listed(d: Path) -> list[int]:
     return sorted(set(cols["frame"].tolist()))
 
 
+def initial_poses(d: Path, frame: int) -> dict:
+    """``{tool: (R, t)}``, T_cam1_tool of ``frame`` at camera 1's instant, from DIR/poses.csv."""
+    from scipy.spatial.transform import Rotation
+
+    from tracksynth.render.imageset import read_csv
+
+    path = d / "poses.csv"
+    if not path.is_file():
+        _fail(f"{path}: not found; --init-from-truth needs the ground truth of an image set")
+    cols = read_csv(path)
+    out = {}
+    for i in np.flatnonzero((cols["frame"] == frame) & (cols["camera"] == 0)):
+        q = [cols[k][i] for k in ("qx", "qy", "qz", "qw")]
+        out[str(cols["tool"][i])] = (Rotation.from_quat(q).as_matrix(),
+                                     np.array([cols[k][i] for k in ("tx_mm", "ty_mm", "tz_mm")], float))
+    if not out:
+        _fail(f"{path}: no pose of frame {frame}")
+    return out
+
+
 def _num(v: float, digits: int) -> str:
     return "nan" if not np.isfinite(v) else f"{v + 0.0:.{digits}f}".replace("-0." + "0" * digits, "0." + "0" * digits)
 
@@ -190,6 +213,8 @@ def track_command(args) -> str:
     frames = sorted(set(dets) | set(_frames_listed(d)))
     empty = (np.empty((0, 2)), np.empty((0, 2)))
     tracker = Tracker(rig, catalog, settings)
+    if args.init_from_truth:
+        tracker.reset(initial_poses(d, frames[0] if frames else 0))
     t0 = time.perf_counter()
     results = tracker.track_frames([dets.get(f, empty) for f in frames])
     seconds = time.perf_counter() - t0

@@ -1,0 +1,68 @@
+"""The demo (the README's main job) and `tracksynth evaluate`."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.gl
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "tracksynth.scenarios.cli", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "run"
+    r = cli("run", "demo", "--out", out, "--frames", "12")
+    assert r.returncode == 0, r.stderr
+    return out, r.stdout
+
+
+def test_demo_writes_its_report_and_the_whole_pipeline(demo):
+    out, stdout = demo
+    for name in ("report.md", "summary.json", "tip_error_over_time.png", "tip_error_measured_vs_predicted.png",
+                 "images/manifest.json", "images/detections.csv", "images/tracks.csv", "images/evaluation.csv"):
+        assert (out / name).is_file(), name
+    assert "truth: camera 1's mid-exposure time" in stdout and "report:" in stdout
+    assert len(stdout.splitlines()) <= 24  # one screen
+
+
+def test_demo_measured_tip_error_is_the_first_order_prediction(demo):
+    """Camera 2's 5 ms offset at 0.6 m/s makes a ~9 mm tip error; the prediction from the pixels
+    (timing model + propagated noise) must agree within 10% RMS, and what the timing model
+    leaves must be of the size of the predicted noise (within a factor 2: 12 frames)."""
+    n = json.loads((demo[0] / "summary.json").read_text())
+    assert n["found"] == n["frames"] == 12
+    assert n["tip_error_rms_mm"] > 5.0
+    assert n["tip_error_rms_mm"] == pytest.approx(n["predicted_rms_mm"], rel=0.10)
+    assert n["residual_after_timing_model_rms_mm"] < 2 * n["predicted_noise_rms_mm"] + 0.05
+
+
+def test_demo_refuses_an_existing_output(demo):
+    r = cli("run", "demo", "--out", demo[0], "--frames", "2")
+    assert r.returncode == 2 and "use --overwrite" in r.stderr
+    assert (demo[0] / "report.md").is_file()
+
+
+def test_evaluate_states_the_truth_instant_and_the_instant_changes_the_answer(demo):
+    images = demo[0] / "images"
+    errs = {}
+    for truth, words in (("camera1", "camera 1's"), ("camera2", "camera 2's"), ("midpoint", "midpoint")):
+        r = cli("evaluate", images, "--truth", truth)
+        assert r.returncode == 0 and words in r.stdout.splitlines()[0]
+        s = json.loads((images / "evaluation.json").read_text())
+        assert s["truth"] == truth
+        errs[truth] = s["tools"]["tool1"]["pos_err_mm"]["rms"]
+    # the tool moves 3 mm between the two instants: the three truths give different errors
+    assert len({round(v, 2) for v in errs.values()}) == 3
+
+
+def test_evaluate_bad_input(tmp_path, demo):
+    r = cli("evaluate", tmp_path)
+    assert r.returncode == 2 and "calibration file not found" in r.stderr
+    r = cli("evaluate", demo[0] / "images", "--reference", "nope")
+    assert r.returncode == 2 and "reference tool 'nope'" in r.stderr
