@@ -4,7 +4,7 @@ motion and sensor, as frozen validated dataclasses with a TOML form.
 Units: mm, s, rad. Cameras follow the OpenCV convention; camera 1 is the world frame.
 """
 
-from ._fields import ScenarioError, TracksynthError
+from .validation import ScenarioError, TracksynthError
 from .camera import Camera
 from .motion import MOTIONS, Keyframes, Linear, Pivot, Static
 from .pose import Pose, apply, quat_wxyz

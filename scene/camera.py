@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fields import check_int, check_real
+from .validation import check_int, check_real
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from ._fields import ScenarioError, check_real, check_vector
+from .validation import ScenarioError, check_real, check_vector
 from .pose import Pose
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ._fields import check_vector
+from .validation import check_vector
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._fields import ScenarioError, check_real
+from .validation import ScenarioError, check_real
 from .camera import Camera
 from .pose import Pose
 

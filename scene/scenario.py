@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._fields import ScenarioError, check_choice, check_int, check_real, check_vector
+from .validation import ScenarioError, check_choice, check_int, check_real, check_vector
 from .camera import Camera
 from .motion import MOTIONS, Keyframes, Linear, Motion, Pivot, Static
 from .pose import Pose

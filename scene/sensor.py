@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._fields import check_int, check_real
+from .validation import check_int, check_real
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class Sensor:
         check_real("dark_level_dn", self.dark_level_dn, 0.0, 2 ** self.bit_depth - 1, unit="DN")
         check_real("read_noise_e", self.read_noise_e, 0.0, 1e5, unit="e-")
         if not isinstance(self.shot_noise, bool):
-            from ._fields import ScenarioError
+            from .validation import ScenarioError
 
             raise ScenarioError(f"shot_noise must be true or false, got {self.shot_noise!r}")
         check_real("psf_sigma_px", self.psf_sigma_px, 0.0, 20.0, unit="px")

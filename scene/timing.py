@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fields import check_real
+from .validation import check_real
 
 
 @dataclass(frozen=True)

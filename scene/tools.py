@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._fields import ScenarioError, check_choice, check_points, check_real, check_vector
+from .validation import ScenarioError, check_choice, check_points, check_real, check_vector
 from .pose import Pose
 
 BODY_KINDS = ("box", "cylinder", "sphere")

@@ -24,7 +24,7 @@ def test_defaults_and_replace():
     ({"threshold_mode": "otsu"}, r"threshold_mode must be one of 'relative', 'dn', got 'otsu'"),
     ({"min_snr": -1.0}, r"min_snr must be in \[0, 1e\+06\]"),
     ({"dark_level_dn": float("nan")}, r"dark_level_dn must be finite"),
-    ({"min_area_px": 0}, r"min_area_px must be an integer in \[1, 1e\+08\], got 0"),
+    ({"min_area_px": 0}, r"min_area_px must be an integer in \[1, 100000000\], got 0"),
     ({"min_area_px": 2.5}, r"min_area_px must be an integer, got float"),
     ({"min_area_px": 50, "max_area_px": 10}, r"max_area_px must be >= min_area_px \(50\), got 10"),
     ({"min_circularity": 1.2}, r"min_circularity must be in \[0, 1\]"),

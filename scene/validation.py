@@ -1,8 +1,8 @@
-"""Validation helpers shared by the frozen dataclasses of the scene model.
+"""Field checks for tracksynth's frozen dataclasses (the scene model, detector parameters).
 
-Every check raises :class:`ScenarioError` whose message names the field and the allowed range,
-so a TOML loader can prefix the path (``timing.camera2.exposure_s``) and the CLI can print it as
-one line.
+Every check raises ``error`` (``ScenarioError`` by default) with a message that names the field
+and the allowed range, so a TOML loader can prefix the path (``timing.camera2.exposure_s``) and
+the CLI can print it as one line.
 """
 
 from __future__ import annotations
@@ -23,27 +23,34 @@ class ScenarioError(TracksynthError):
 
 
 def check_real(name: str, value: Any, lo: float | None = None, hi: float | None = None,
-               *, lo_open: bool = False, hi_open: bool = False, unit: str = "") -> float:
+               *, lo_open: bool = False, hi_open: bool = False, unit: str = "", error=None) -> float:
+    error = error or ScenarioError
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ScenarioError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+        raise error(f"{name} must be a number, got {type(value).__name__} {value!r}")
     value = float(value)
     rng = _range_text(lo, hi, lo_open, hi_open, unit)
     if not math.isfinite(value):
-        raise ScenarioError(f"{name} must be finite{rng}, got {value}")
-    if lo is not None and (value < lo or (lo_open and value == lo)):
-        raise ScenarioError(f"{name} must be{rng}, got {value:g}")
-    if hi is not None and (value > hi or (hi_open and value == hi)):
-        raise ScenarioError(f"{name} must be{rng}, got {value:g}")
+        raise error(f"{name} must be finite{rng}, got {value}")
+    if (lo is not None and (value < lo or (lo_open and value == lo))) or \
+            (hi is not None and (value > hi or (hi_open and value == hi))):
+        raise error(f"{name} must be{rng}, got {value:g}")
     return value
 
 
-def check_int(name: str, value: Any, lo: int | None = None, hi: int | None = None) -> int:
+def check_int(name: str, value: Any, lo: int | None = None, hi: int | None = None, *, error=None) -> int:
+    error = error or ScenarioError
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ScenarioError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+        raise error(f"{name} must be an integer, got {type(value).__name__} {value!r}")
     rng = _range_text(lo, hi, False, False, "")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ScenarioError(f"{name} must be an integer{rng}, got {value}")
+        raise error(f"{name} must be an integer{rng}, got {value}")
     return int(value)
+
+
+def check_bool(name: str, value: Any, *, error=None) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise (error or ScenarioError)(f"{name} must be true or false, got {value!r}")
+    return bool(value)
 
 
 def check_vector(name: str, value: Any, length: int | None = None, *, unit: str = "") -> tuple:
@@ -74,9 +81,9 @@ def check_points(name: str, value: Any, *, min_count: int = 1, unit: str = "mm")
     return tuple(tuple(float(x) for x in row) for row in arr)
 
 
-def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+def check_choice(name: str, value: Any, choices: tuple[str, ...], *, error=None) -> str:
     if value not in choices:
-        raise ScenarioError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+        raise (error or ScenarioError)(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
     return value
 
 
