@@ -35,7 +35,7 @@ class StatsError(TracksynthError):
     predicted covariance is not positive definite."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare fields explicitly
 class TestResult:
     """Outcome of a hypothesis test, batched like the samples.
 

@@ -17,6 +17,7 @@ Choices the paper leaves open (also written into the report, :data:`CHOICES`):
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from dataclasses import dataclass
@@ -253,7 +254,16 @@ class Value:
     at_paper: float | None = None  # the value at the paper's point
 
 
-def evaluate(claim: Claim, model: str, step: float, _cache: dict | None = None) -> Value:
+@functools.lru_cache(maxsize=None)
+def _maximum(model: str, delta: tuple, d: float, domain: str, step: float) -> tuple[float, tuple]:
+    """Largest error magnitude over a domain and where it is (cached: ratios reuse maxima)."""
+    pts, _ = domain_points(domain, step)
+    mag = np.linalg.norm(errors(model, pts, delta, d), axis=-1)
+    i = int(np.nanargmax(mag))
+    return float(mag[i]), tuple(float(c) for c in pts[i])
+
+
+def evaluate(claim: Claim, model: str, step: float) -> Value:
     """The quantity ``claim`` states, computed with ``model``."""
     if claim.kind == "at":
         return Value(float(np.linalg.norm(errors(model, [claim.paper_at], claim.delta, claim.d)[0])))
@@ -266,18 +276,16 @@ def evaluate(claim: Claim, model: str, step: float, _cache: dict | None = None) 
         scale = claim.move if claim.kind == "gain_move" else 1.0
         return Value(float(g[i]) * scale, tuple(pts[i]))
     if claim.kind == "max":
-        pts, _ = domain_points(claim.domain, step)
-        mag = np.linalg.norm(errors(model, pts, claim.delta, claim.d), axis=-1)
-        i = int(np.nanargmax(mag))
+        value, at = _maximum(model, claim.delta, claim.d, claim.domain, step)
         at_paper = None
         if claim.paper_at is not None:
             at_paper = float(np.linalg.norm(errors(model, [claim.paper_at], claim.delta, claim.d)[0]))
-        return Value(float(mag[i]), tuple(pts[i]), at_paper)
+        return Value(value, at, at_paper)
     if claim.kind == "ratio":
         ref = next(c for c in CLAIMS if c.key == claim.ref)
-        mine = evaluate(Claim(claim.key, "", "", "", "max", claim.delta, claim.d, claim.domain), model, step)
-        theirs = evaluate(ref, model, step)
-        return Value(mine.value / theirs.value)
+        mine = _maximum(model, claim.delta, claim.d, claim.domain, step)[0]
+        theirs = _maximum(model, ref.delta, ref.d, ref.domain, step)[0]
+        return Value(mine / theirs)
     raise KeyError(claim.kind)
 
 

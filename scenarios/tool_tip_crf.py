@@ -127,7 +127,7 @@ def cases(tools=TOOLS) -> list[Case]:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare fields explicitly
 class CaseResult:
     """Monte Carlo outcome of one case; per-orientation arrays have length M.
 

@@ -72,7 +72,7 @@ class RegistrationError(TracksynthError):
     """Registration input is malformed, or an unbatched registration has no valid solution."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare fields explicitly
 class Registration:
     """Result of :func:`register`, batched like the input.
 

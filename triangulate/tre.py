@@ -219,7 +219,7 @@ def ttre_covariance(fiducials, fle_cov, target, *, tle_cov_x=None, tle_cov_y=Non
     return C
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: compare fields explicitly
 class TipInCrf:
     """Tool-tip error relative to a CRF (seed 001 section 2.3).
 
