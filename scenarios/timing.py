@@ -424,7 +424,23 @@ def heatmaps(out, step: float = 1.0) -> list[str]:
     return names
 
 
-def report_markdown(rows, figures, step: float) -> str:
+def findings(results: dict) -> list[str]:
+    """What the paper's five equations change against least squares, figure by figure."""
+    from tracksynth.scenarios._report import fmt, fmt_point
+
+    out = []
+    for key in ("5a", "5b", "5c", "5d", "5e"):
+        paper, dlt = results[key]["paper"], results[key]["pinhole"]
+        out.append(f"Fig. {key}: paper's reconstruction max {fmt(paper.value)} at {fmt_point(paper.at)}, "
+                   f"least-squares (DLT) max {fmt(dlt.value)} at {fmt_point(dlt.at)}.")
+    out.append("Moves along the baseline (5a, 5e, and every 2D case, which lies in the plane z = 0) keep "
+               "the two rays intersecting: all methods agree. A vertical move (5c) makes them skew: the "
+               "paper's z formula is off by |x| dz / 2d while the least-squares point lies midway, with "
+               "an error of second order; forward (5b) and diagonal (5d) moves differ either way.")
+    return out
+
+
+def report_markdown(rows, figures, step: float, results: dict | None = None) -> str:
     from tracksynth.scenarios._report import markdown_table
 
     n_ok = sum(r[-2] == "reproduced" for r in rows)
@@ -437,6 +453,7 @@ def report_markdown(rows, figures, step: float) -> str:
         "model relative to p; `pinhole_dlt` a real pinhole rig triangulated by least squares.",
         "",
         markdown_table(HEADER, rows),
+        *(["## The paper's five equations against least squares", "", *findings(results), ""] if results else []),
         "## Choices",
         "",
         *[f"- {c}" for c in CHOICES],
@@ -463,11 +480,11 @@ def run(args) -> str:
     if not (np.isfinite(step) and 0.1 <= step <= 35.0):
         raise TracksynthError(f"--step must be in [0.1, 35] cm, got {args.step}")
     out = output_dir(args.out)
-    rows, _ = reproduce(step, progress=True)
+    rows, results = reproduce(step, progress=True)
     figures = [] if args.no_plots else heatmaps(out, step)
     write_text(out / "table.csv", csv_text(HEADER, rows))
     write_text(out / "table.md", markdown_table(HEADER, rows))
-    write_text(out / "report.md", report_markdown(rows, figures, step))
+    write_text(out / "report.md", report_markdown(rows, figures, step, results))
     missed = [r[0] for r in rows if r[-2] != "reproduced"]
     return (f"timing: {len(rows) - len(missed)} of {len(rows)} numbers of seed 000 reproduced"
             + (f"; not: {', '.join(missed)} (reasons in the table)" if missed else "")

@@ -349,8 +349,18 @@ def report_markdown(results, args_text: str, elapsed_s: float, figure: bool) -> 
              "difference scatters by the sampling error of a 2000-sample RMS (about 1-1.6 %).", ""]
     for n, tool in enumerate(TOOLS, 1):
         rows = table_rows(results, tool)
-        if rows:
-            lines += [f"## Table {n}: {tool}", "", markdown_table(TABLE_HEADER, rows)]
+        if not rows:
+            continue
+        mine = [r.summary() for r in results if r.case.tool == tool]
+        avg = lambda k: np.mean([m[k] for m in mine])  # noqa: E731
+        paper = np.mean([row[3:5] for row in PAPER[tool] if any(r.case.tool == tool and r.case.number == row[0]
+                                                                  for r in results)], axis=0)
+        lines += [f"## Table {n}: {tool}", "", markdown_table(TABLE_HEADER, rows),
+                  f"Average acceptance: test 1 {avg('accepted_1_pct'):.1f} % (paper {paper[0]:.1f} %), test 2 "
+                  f"{avg('accepted_2_pct'):.1f} % (paper {paper[1]:.1f} %); test 2 centred on mu_0 as some "
+                  f"published MATLAB does: {avg('accepted_2_mu0_pct'):.1f} %. RMS percentage difference in "
+                  f"[{min(m['rms_diff_min_pct'] for m in mine):.2f}, {max(m['rms_diff_max_pct'] for m in mine):.2f}] %.",
+                  ""]
     lines += ["## Choices", "", *[f"- {c}" for c in CHOICES], ""]
     if figure:
         lines += ["## Figure 3", "", "![fig3](fig3.png)", ""]
