@@ -120,7 +120,6 @@ def main():
     one = n / dt
     with ctx.Pool(cores) as pool:
         chunks = [range(k, a.frames, cores) for k in range(cores)]
-        t0 = time.perf_counter()
         res = pool.map(_fast_pairs, [(sc, c) for c in chunks])
     many = a.frames / max(r[0] for r in res)
     with tempfile.TemporaryDirectory() as d:
@@ -130,7 +129,7 @@ def main():
           f"{many:.1f} pairs/s on {cores} processes (rendering to memory)")
     print(f"fast, writing the image set (PNG + CSV + manifest, {cores} processes, start-up included): "
           f"{s.pairs / s.seconds:.1f} pairs/s")
-    print(f"goal: >= 60 pairs/s on 2 cores, >= 100x naive")
+    print("goal: >= 60 pairs/s on 2 cores, >= 100x naive")
 
 
 def _marker_uv(sc, frame):

@@ -19,8 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracksynth.scene import Camera, Pose, Scenario
-from tracksynth.scene.pose import apply
+from tracksynth.scene import Camera
 
 from . import geometry
 from .glcamera import atlas_projection, pixels_to_atlas
@@ -164,7 +163,7 @@ class Renderer:
             page_h = max(t[1] + t[3] for t in tiles)
             atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
                                np.concatenate(face_parts), page_w, page_h)
-            for ax, ay, tw, th, (u0, v0), gi in tiles:
+            for ax, ay, tw, th, (u0, v0) in tiles:
                 blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
                 _paste(image, blk / n, u0, v0)
             tiles, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
@@ -186,7 +185,7 @@ class Renderer:
         area = sum(g[5] * g[6] for g in group_boxes) * n
         shelf_w = int(min(self.atlas_px, max(max(g[5] for g in group_boxes), math.ceil(1.25 * math.sqrt(area)))))
 
-        for gi, (members, u0, v0, u1, v1, tw, th) in enumerate(group_boxes):
+        for members, u0, v0, u1, v1, tw, th in group_boxes:
             body_tris = _body_triangles(camera, bodies, (u0, v0, u1, v1))
             for i in range(n):
                 if x + tw > shelf_w:
@@ -213,7 +212,7 @@ class Renderer:
                         rad_parts.append(np.zeros(len(bp)))
                         face_parts.append(bf + n_verts)
                         n_verts += len(bp)
-                tiles.append((x, y, tw, th, (u0, v0), gi))
+                tiles.append((x, y, tw, th, (u0, v0)))
                 x += tw
                 shelf_h = max(shelf_h, th)
         flush()

@@ -32,11 +32,7 @@ def _cmd_render(args) -> str:
 def _cmd_list(args) -> str:
     lines = []
     for name in registry.BUILTIN:
-        try:
-            summary = registry.load(name).SUMMARY
-        except ModuleNotFoundError:
-            summary = "(not available in this build)"
-        lines.append(f"{name:14s} {summary}")
+        lines.append(f"{name:14s} {registry.load(name).SUMMARY}")
     return "\n".join(lines)
 
 
@@ -72,21 +68,16 @@ def build_parser() -> argparse.ArgumentParser:
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     runs = run.add_subparsers(dest="scenario", metavar="SCENARIO", required=True)
     for name in registry.BUILTIN:
-        try:
-            mod = registry.load(name)
-        except ModuleNotFoundError:
-            continue
+        mod = registry.load(name)
         sp = runs.add_parser(name, help=mod.SUMMARY, formatter_class=argparse.RawDescriptionHelpFormatter,
                              epilog=f"example:\n  tracksynth run {name} --out out/{name}")
         sp.add_argument("--out", required=True, help="output folder")
         mod.add_arguments(sp)
     run.set_defaults(func=_cmd_run)
 
-    for name, module in (("detect", "detect_cmd"), ("track", "track_cmd"), ("evaluate", "evaluate_cmd")):
-        try:
-            mod = __import__(f"tracksynth.scenarios.{module}", fromlist=["add_parser"])
-        except ModuleNotFoundError:
-            continue
+    from . import detect_cmd, evaluate_cmd, track_cmd
+
+    for mod in (detect_cmd, track_cmd, evaluate_cmd):
         mod.add_parser(sub)
     return p
 

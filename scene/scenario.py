@@ -16,13 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .validation import ScenarioError, check_choice, check_int, check_real, check_vector
-from .camera import Camera
-from .motion import MOTIONS, Keyframes, Linear, Motion, Pivot, Static
+from .motion import MOTIONS, Linear, Motion, Static
 from .pose import Pose
 from .rig import StereoRig, preset
 from .sensor import Sensor
 from .timing import ExposureTiming
-from .tools import MarkerTool, ToolBody, builtin_tool
+from .tools import MarkerTool, builtin_tool
 
 PROFILES = ("flat", "cosine")
 
@@ -217,8 +216,8 @@ def _from_plain(cls, data, path: str):
                                 f"(extra: {', '.join(sorted(data))})")
         try:
             return preset(name)
-        except ScenarioError as exc:
-            raise _prefix("", ScenarioError(f"{where}.{str(exc)[4:]}" if str(exc).startswith("rig.") else str(exc)))
+        except ScenarioError as exc:  # preset() names the field rig.preset
+            raise ScenarioError(str(exc).replace("rig.", f"{where}.", 1)) from None
     if cls is ToolInstance:
         motion = data.pop("motion", None)
         base = {}

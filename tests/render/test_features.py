@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from tracksynth.render.frames import frame_timing, render_camera_frame
+from tracksynth.render.frames import frame_timing
 from tracksynth.render.renderer import Renderer, Spheres
-from tracksynth.scene import (Camera, ExposureTiming, Pose, RenderSettings, Scenario, Sensor, Static, StereoRig,
+from tracksynth.scene import (Camera, ExposureTiming, Pose, Scenario, Sensor, Static, StereoRig,
                               StereoTiming, ToolInstance, builtin_tool)
 
 CAM = Camera(320, 256, 600.0, 600.0, 159.5, 127.5)

@@ -16,7 +16,6 @@ from tracksynth.scene import (ExposureTiming, Linear, Pivot, Pose, RenderSetting
 from tracksynth.scene.tolerances import TOL
 from tracksynth.triangulate import ToolCatalog, Tracker, TrackerSettings, pivot_calibration, triangulation_jacobian
 from tracksynth.triangulate.registration import register
-from tracksynth.triangulate.tre import tre_covariance
 
 pytestmark = pytest.mark.gl
 
@@ -106,7 +105,7 @@ def test_detected_centroids_are_the_silhouette_centres_or_with_correction_the_sp
     renderer's own accuracy (its default-supersampling bound, TOL.centroid_rms_default_px; the
     renderer's measured 16x16 figure is below 0.005 px)."""
     err_sil, err_centre, bias_sizes = [], [], []
-    for pose, bias, uvs, cfs in static_runs:
+    for _pose, bias, uvs, cfs in static_runs:
         for cam, (uv, cf) in enumerate(zip(uvs, cfs)):
             centres = truth_uv(cf)
             got = nearest(uv, centres)
@@ -204,7 +203,7 @@ def test_a_trigger_offset_gives_the_tip_error_of_the_first_order_timing_model(re
     v = RIG.T_cam1_rig.R @ v_rig
     tr = tracker()
     meas, pred = [], []
-    for k, pose in enumerate(STATIC_POSES):
+    for pose in STATIC_POSES:
         sc = scenario(Linear(pose, tuple(v), (0.0, 0.0, 0.0)), supersampling=4, offset_s=dt, exposure_s=5e-4)
         uvs, cfs = detect_pair(renderer, sc)
         t1 = cfs[0].timing.t_capture_s

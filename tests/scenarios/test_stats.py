@@ -38,7 +38,6 @@ def test_degrees_of_freedom_are_the_textbook_ones():
 
 def test_statistics_are_minus_two_log_likelihood_ratios():
     x = _draw(3, 300, mean=0.05)
-    n = len(x)
     xbar, S = x.mean(0), np.cov(x.T, bias=True)
     ll = lambda mu, C: sps.multivariate_normal(mu, C).logpdf(x).sum()  # noqa: E731
     # Rounding only: the two sides sum the same 300 log densities in different orders.

@@ -1,7 +1,6 @@
 """`tracksynth track DIR`: detections.csv -> tracks.csv, one-line errors, nothing half-written."""
 
 import csv
-import warnings
 
 import numpy as np
 import pytest

@@ -13,7 +13,10 @@ PIVOT = np.array([120.0, -40.0, 1600.0])
 def _swing(rng, k, cone_rad=0.5):
     """Tool orientations within a cone about a random base orientation: a pivoting session."""
     base = Rotation.random(random_state=rng)
-    tilt = Rotation.from_rotvec(np.c_[rng.uniform(-cone_rad, cone_rad, (k, 2)), rng.uniform(-1.0, 1.0, k)])
+    tilts = np.c_[rng.uniform(-cone_rad, cone_rad, (k, 2)), rng.uniform(-1.0, 1.0, k)]
+    # the first three swing the tool in two directions, so that even 3 poses determine the tip
+    tilts[:3, :2] = np.array([[cone_rad, 0.0], [0.0, cone_rad], [-cone_rad, -cone_rad]])[:k]
+    tilt = Rotation.from_rotvec(tilts)
     R = (base * tilt).as_matrix()
     return R, PIVOT - R @ TIP
 
