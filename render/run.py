@@ -10,12 +10,14 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
 from tracksynth.scene import Scenario
 
-from .imageset import ImageSetWriter, encode_png
+from .imageset import ImageSetError, ImageSetWriter, encode_png
 
 _worker = {}
 
@@ -61,32 +63,40 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
     from .gl import select_backend
 
     backend = select_backend(backend)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise ImageSetError(f"workers must be an integer >= 0 (0: choose), got {workers!r}")
     writer = ImageSetWriter(out_dir, scenario, overwrite=overwrite)
     workers = workers or default_workers(scenario.frames)
     t0 = time.perf_counter()
     frames = range(scenario.frames)
     counts = []
     bar = tqdm(total=scenario.frames, unit="pair", desc="render", delay=1.0, disable=None if progress else True)
+    pool = None
     try:
         if workers == 1:
             _init(scenario, backend)
             results = map(_render_pair, frames)
-            pool = None
         else:
-            pool = mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(scenario, backend))
-            results = pool.imap(_render_pair, frames, chunksize=max(1, min(16, scenario.frames // (4 * workers))))
+            # concurrent.futures rather than multiprocessing.Pool: a worker that dies (killed, out of
+            # memory) raises BrokenProcessPool here instead of hanging the render for ever
+            pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
+                                       initargs=(scenario, backend))
+            results = pool.map(_render_pair, frames, chunksize=max(1, min(16, scenario.frames // (4 * workers))))
         for pair in results:
             for cf in pair:
                 writer.add(cf)
                 counts.append(cf.n_instants)
             bar.update(1)
         if pool is not None:
-            pool.close()
-            pool.join()
+            pool.shutdown()
         out = writer.commit({"gl_backend": backend})
+    except BrokenProcessPool:
+        pool.shutdown(wait=False, cancel_futures=True)
+        writer.abort()
+        raise ImageSetError("a render worker process died (killed, or out of memory); nothing was written") from None
     except BaseException:
-        if workers != 1 and "pool" in locals() and pool is not None:
-            pool.terminate()
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
         writer.abort()
         raise
     finally:

@@ -174,3 +174,34 @@ def test_loader_reads_plain_folders_and_names_bad_files(rendered, tmp_path):
     (plain / "calibration.yaml").write_text(text)
     with pytest.raises(ImageSetError, match=r"calibration\.yaml: K1 holds NaN or inf"):
         ImageSet.open(plain)
+
+
+def test_a_killed_worker_fails_the_render_cleanly(tmp_path):
+    """SIGKILL one of two render processes half way: one clear error, no output, no staging left."""
+    import signal
+    import threading
+    import time
+
+    import psutil
+
+    out = tmp_path / "killed"
+    box = {}
+
+    def run():
+        try:
+            render_image_set(small(frames=400), out, workers=2, progress=False)
+        except Exception as exc:  # noqa: BLE001 - the test inspects it
+            box["error"] = exc
+
+    th = threading.Thread(target=run)
+    th.start()
+    me = psutil.Process()
+    deadline = time.time() + 60
+    while time.time() < deadline and not (tmp_path / f".{out.name}.staging-{me.pid}" / "cam0" / "000010.png").exists():
+        time.sleep(0.05)
+    workers = [c for c in me.children(recursive=True) if "python" in c.name().lower()]
+    assert workers, "no worker processes seen"
+    workers[-1].send_signal(signal.SIGKILL)
+    th.join(120)
+    assert isinstance(box.get("error"), ImageSetError) and "worker process died" in str(box["error"])
+    assert not out.exists() and list(tmp_path.iterdir()) == []
