@@ -505,35 +505,36 @@ def _newton_unweighted(R, S, max_iter, tol, skip):
     """Newton polish of Horn's rotation on ``-tr(R S)``: with ``K = R S`` the gradient is
     ``-axial(K)`` and the Hessian ``tr(K) I - sym(K)`` (the weighted iteration with M = I, whose
     other terms cancel). From Horn's solution the first step is at rounding level."""
-    converged = skip.copy()
-    prev = np.full(R.shape[-1], np.nan)
-    for _ in range(max_iter):
+    def increment(R, converged):
         K = _mm(R, S)
         H = _rotation_hessian(_sym(K))
         newton = _positive_definite(H)
-        w = np.where(converged | ~newton, 0.0, _cap(_solve3(H, _axial(K))))
-        R = _mm(_rodrigues(w), R)
-        step = np.sqrt(np.sum(w * w, axis=0))
-        converged |= _converged(step, prev, newton, tol)
-        prev = step
-        if converged.all():
-            break
-    return R, converged
+        return np.where(converged | ~newton, 0.0, _cap(_solve3(H, _axial(K)))), newton
+
+    return _iterate(R, increment, max_iter, tol, skip)
 
 
 def _newton_homogeneous(R, Pxx, S, M, max_iter, tol, skip):
     """Minimise ``sum_i (R x_i - y_i)^T M (R x_i - y_i)`` over R for centred points, from the
     moments ``Pxx = sum x x^T`` and ``S = sum x y^T``; translation is zero at the optimum."""
-    converged = skip.copy()
-    prev = np.full(R.shape[-1], np.nan)
-    for _ in range(max_iter):
+    def increment(R, converged):
         P = _mm(_mm(R, Pxx), _T(R))  # sum p p^T with p = R x
         Q = _mm(R, S)  # sum p y^T
         DM = _mm(P - Q, M)
         g = _axial(DM)  # gradient of half the cost wrt a left rotation increment
         H, newton = _newton_hessian(_hgn(M, P), _T(DM))  # (DM)^T = sum_i M r_i p_i^T
-        w = _cap(-_solve3(H, g))
-        w = np.where(converged, 0.0, w)
+        return np.where(converged, 0.0, _cap(-_solve3(H, g))), newton
+
+    return _iterate(R, increment, max_iter, tol, skip)
+
+
+def _iterate(R, increment, max_iter, tol, skip):
+    """Left-multiply R by the rotations ``increment(R, converged)`` returns (rotation vectors and
+    whether each was a Newton step) until every element has converged."""
+    converged = skip.copy()
+    prev = np.full(R.shape[-1], np.nan)
+    for _ in range(max_iter):
+        w, newton = increment(R, converged)
         R = _mm(_rodrigues(w), R)
         step = np.sqrt(np.sum(w * w, axis=0))
         converged |= _converged(step, prev, newton, tol)
