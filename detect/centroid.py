@@ -140,3 +140,58 @@ def gaussian_centroid(patch: np.ndarray, dark_dn: float, mask: np.ndarray | None
     if not (fit.success and np.isfinite(cu) and np.isfinite(cv) and -0.5 <= cu <= wd - 0.5 and -0.5 <= cv <= h - 0.5):
         return float("nan"), float("nan")
     return float(cu), float(cv)
+
+
+def _semicircle_cdf(s: np.ndarray) -> np.ndarray:
+    """CDF of the marginal of a uniform disc of radius 1 along any axis (the semicircle law)."""
+    s = np.clip(s, -1.0, 1.0)
+    return 0.5 + (s * np.sqrt(1.0 - s * s) + np.arcsin(s)) / np.pi
+
+
+def silhouette_centroid(patch: np.ndarray, dark_dn: float, mask: np.ndarray | None = None
+                        ) -> tuple[float, float]:
+    """Centre of a uniformly bright ellipse fitted to the blob's exact pixel-integrated
+    marginals: free of the pixelisation bias of the moments.
+
+    A flat-radiance sphere images as a uniform ellipse, and the sum of the blob's pixels over
+    each column of a box-filtered (area-integrating) image depends only on the ellipse's
+    marginal along u, which for *any* ellipse is a scaled semicircle law: column j holds
+    ``A [F((j + 1/2 - c)/w) - F((j - 1/2 - c)/w)]`` with F the semicircle CDF, c the centre and
+    w the ellipse's half-width along u. Fitting (A, c, w) to the column sums, and likewise to
+    the row sums, gives the centre with no pixel-locking: the intensity-weighted centroid of a
+    2-5 px spot is off by up to ~0.01 px depending on its sub-pixel phase, this one by the
+    image's own error. It assumes what it says: flat radiance and no PSF (a blurred or shaded
+    spot is not a uniform ellipse; use ``weighted`` there).
+
+    Returns
+    -------
+    (u, v) in patch pixels; NaN if the fit fails or leaves the patch.
+    """
+    from scipy.optimize import least_squares
+
+    w = np.asarray(patch, dtype=float) - float(dark_dn)
+    if mask is not None:
+        w = np.where(mask, w, 0.0)
+    s = w.sum()
+    if not s > 0:
+        return float("nan"), float("nan")
+    out = []
+    for sums in (w.sum(axis=0), w.sum(axis=1)):  # over rows: u marginal; over columns: v marginal
+        j = np.arange(sums.size, dtype=float)
+        c0 = float((sums * j).sum() / s)
+        var = max(float((sums * (j - c0) ** 2).sum() / s) - 1.0 / 12.0, 0.05)
+        x0 = np.array([s, c0, 2.0 * np.sqrt(var)])  # a uniform ellipse's marginal variance is w^2/4
+
+        def resid(p, j=j, sums=sums):
+            A, c, half = p
+            return A * (_semicircle_cdf((j + 0.5 - c) / half) - _semicircle_cdf((j - 0.5 - c) / half)) - sums
+
+        try:
+            fit = least_squares(resid, x0, method="lm", x_scale="jac", max_nfev=200)
+        except (ValueError, np.linalg.LinAlgError):
+            return float("nan"), float("nan")
+        c = float(fit.x[1])
+        if not (fit.success and fit.x[2] > 0 and -0.5 <= c <= sums.size - 0.5):
+            return float("nan"), float("nan")
+        out.append(c)
+    return out[0], out[1]

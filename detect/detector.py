@@ -177,6 +177,8 @@ def _centroids(p: DetectorParams, img: np.ndarray, mosaic, comp: Components, sel
         near = (u_w[k] - (xa + ox), v_w[k] - (ya + oy))
         if p.centroider == "ellipse":
             cu, cv = _centroid.ellipse_centroid(patch, dark + 0.5 * (comp.peak[i] - dark), near_uv=near)
+        elif p.centroider == "silhouette":
+            cu, cv = _centroid.silhouette_centroid(patch, dark, mask=usable)
         else:
             cu, cv = _centroid.gaussian_centroid(patch, dark, mask=own)
         if np.isfinite(cu) and np.isfinite(cv):

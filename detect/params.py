@@ -13,7 +13,7 @@ from . import _validate as v
 from .errors import DetectError
 
 #: How the sub-pixel position of a blob is computed (see :mod:`tracksynth.detect.centroid`).
-CENTROIDERS = ("weighted", "binary", "ellipse", "gaussian")
+CENTROIDERS = ("weighted", "binary", "ellipse", "gaussian", "silhouette")
 #: What happens to a blob that touches the image border.
 BORDER_POLICIES = ("reject", "flag")
 #: How ``threshold`` is read.
@@ -57,12 +57,15 @@ class DetectorParams:
         ``border_margin_px``) are truncated, so their centroid is biased: drop them or keep them
         flagged ``BORDER``.
     border_margin_px : int
-    centroider : {"weighted", "binary", "ellipse", "gaussian"}
+    centroider : {"weighted", "binary", "ellipse", "gaussian", "silhouette"}
         ``weighted``: intensity-weighted centroid over the blob's pixels and a one-pixel ring
         around them, dark level subtracted (the default; unbiased for any radially symmetric
         profile). ``binary``: centroid of the pixels above the level. ``ellipse``: centre of an
         ellipse fitted to the sub-pixel half-maximum contour. ``gaussian``: least-squares 2-D
-        Gaussian fit. The last two are per-blob Python loops, for comparison.
+        Gaussian fit. ``silhouette``: a uniform ellipse fitted to the blob's exact
+        pixel-integrated row and column sums, free of the pixelisation bias (up to ~0.01 px) of
+        the moments of a small spot; for flat-radiance markers without PSF. The last three are
+        per-blob loops.
     merged_axis_ratio : float
         A blob whose moment ellipse, after removing the elongation a single sphere would show at
         that place in the image (needs the camera), has an axis ratio below this, less the

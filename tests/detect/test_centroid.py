@@ -24,7 +24,7 @@ def bound(r):
 # Accuracy on box-sampled flat discs, 2.5 <= r <= 5 px, any sub-pixel phase (worst case over
 # 10^3 random radii and phases: binary 0.25 px, ellipse 0.053 px, gaussian 0.068 px, weighted
 # 0.010 px; about 30 % margin added).
-ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.09}
+ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.09, "silhouette": None}
 
 
 @pytest.mark.parametrize("name", CENTROIDERS)
@@ -87,3 +87,26 @@ def test_a_failed_fit_falls_back_to_the_weighted_centroid_and_is_flagged(monkeyp
     np.testing.assert_array_equal(b.has(BlobFlag.FIT_FAILED), [False, True])
     np.testing.assert_allclose(b.uv[1], w.uv[1])
     assert not np.allclose(b.uv[0], w.uv[0])
+
+
+def test_silhouette_centroider_is_free_of_pixel_locking():
+    """Uniform ellipses of 2-5 px semi-axes at random sub-pixel phases and orientations, exact to
+    the 64x64-supersampled image (edge sampling error ~ 1/(64^2) of a pixel per edge pixel,
+    ~1e-4 px on the centre): the silhouette centroider fits the exact marginals, so its error is
+    that of the image; the intensity-weighted centroid carries the pixelisation bias of a spot
+    this small, several thousandths of a pixel."""
+    from tracksynth.detect import synthetic
+    from tracksynth.detect.centroid import silhouette_centroid, weighted_centroid
+
+    rng = np.random.default_rng(5)
+    err_s, err_w = [], []
+    for _ in range(30):
+        a, b = rng.uniform(2.0, 5.0, 2)
+        c = rng.uniform(10.0, 11.0, 2)
+        cov = synthetic.ellipse_coverage((22, 22), tuple(c), (a, b), rng.uniform(0, np.pi), supersampling=64)
+        img = cov * 1000.0 + 10.0
+        err_s.append(np.array(silhouette_centroid(img, 10.0)) - c)
+        err_w.append(np.array(weighted_centroid(img, 10.0)) - c)
+    rms = lambda e: float(np.sqrt(np.mean(np.sum(np.square(e), axis=1))))
+    assert rms(err_s) < 5e-4, rms(err_s)
+    assert rms(err_w) > 4 * rms(err_s)

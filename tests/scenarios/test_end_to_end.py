@@ -47,11 +47,11 @@ def pose_in_volume(x, y, z, tilt=(0.0, 0.0, 0.0)) -> Pose:
     return RIG.T_cam1_rig @ Pose(tuple(rv), (x, y, z))
 
 
-def detect_pair(renderer, sc, frame=0, bias=False):
+def detect_pair(renderer, sc, frame=0, bias=False, centroider="weighted"):
     uvs, frames = [], []
     for cam in (0, 1):
         cf = render_camera_frame(renderer, sc, frame, cam)
-        b = detect_blobs(cf.image, DetectorParams(bias_correction=bias), camera=RIG.cameras()[cam])
+        b = detect_blobs(cf.image, DetectorParams(bias_correction=bias, centroider=centroider), camera=RIG.cameras()[cam])
         uvs.append(b.uv)
         frames.append(cf)
     return uvs, frames
@@ -82,30 +82,46 @@ def pose_error(p, R_true, t_true):
     return float(np.linalg.norm(p.t_mm - eq.t)), float(np.degrees(Rotation.from_matrix(p.R @ eq.R.T).magnitude())), eq
 
 
-STATIC_POSES = [pose_in_volume(x, y, z, tilt) for x, y, z, tilt in [
+#: (depth in the rig frame, pose): eight places over the whole working volume of seed 000
+STATIC = [(z, pose_in_volume(x, y, z, tilt)) for x, y, z, tilt in [
     (0, 0, 900, (0.2, 0.1, 0.3)), (-400, 250, 1000, (-0.3, 0.2, 1.0)), (450, -300, 1200, (0.1, -0.4, -0.5)),
     (-200, -350, 1500, (0.3, 0.3, 2.0)), (300, 300, 1500, (-0.2, -0.1, 0.7)),
     (-550, 450, 1900, (0.0, 0.4, -1.2)), (500, -450, 2400, (-0.3, 0.0, 0.4)), (0, 0, 2400, (0.25, -0.25, 3.0))]]
+STATIC_POSES = [pose for _, pose in STATIC]
 
 
-@pytest.fixture(scope="module")
-def static_runs(renderer):
-    runs = []
-    for pose in STATIC_POSES:
-        sc = scenario(Static(pose))
-        for bias in (False, True):
-            uvs, cfs = detect_pair(renderer, sc, bias=bias)
-            runs.append((pose, bias, uvs, cfs))
-    return runs
+_RUNS = {}
+
+
+def _static_runs(renderer, centroider):
+    """Each static pose rendered once (16x16, noise-free) and detected with and without the bias
+    correction, by one centroider."""
+    if centroider not in _RUNS:
+        runs = []
+        for _, pose in STATIC:
+            sc = scenario(Static(pose))
+            for bias in (False, True):
+                uvs, cfs = detect_pair(renderer, sc, bias=bias, centroider=centroider)
+                runs.append((pose, bias, uvs, cfs))
+        _RUNS[centroider] = runs
+    return centroider, _RUNS[centroider]
+
+
+@pytest.fixture(scope="module", params=["weighted", "silhouette"])
+def static_runs(renderer, request):
+    return _static_runs(renderer, request.param)
 
 
 def test_detected_centroids_are_the_silhouette_centres_or_with_correction_the_sphere_centres(static_runs):
-    """Noise-free: detected centroids against the exact silhouette centre, and with the
-    sphere-projection bias correction against the projected sphere centre, both within the
-    renderer's own accuracy (its default-supersampling bound, TOL.centroid_rms_default_px; the
-    renderer's measured 16x16 figure is below 0.005 px)."""
-    err_sil, err_centre, bias_sizes = [], [], []
-    for _pose, bias, uvs, cfs in static_runs:
+    """Noise-free, 16x16: detected centroids against the exact silhouette centre, and with the
+    sphere-projection bias correction against the projected sphere centre. The intensity-
+    weighted centroid is held to the renderer's default-supersampling bound: it carries the
+    pixelisation bias of a 2-4 px spot (up to ~0.01 px), as any moment of a pixel image does.
+    The silhouette centroider fits the exact pixel-integrated model and is held to the 16x16
+    bound, TOL.centroid_rms_16_px; there the bias correction visibly matters."""
+    centroider, runs = static_runs
+    err_sil, err_centre, err_uncorrected, bias_sizes = [], [], [], []
+    for _pose, bias, uvs, cfs in runs:
         for cam, (uv, cf) in enumerate(zip(uvs, cfs)):
             centres = truth_uv(cf)
             got = nearest(uv, centres)
@@ -114,17 +130,34 @@ def test_detected_centroids_are_the_silhouette_centres_or_with_correction_the_sp
             if bias:
                 err_centre.append(got - centres)
             else:
+                err_uncorrected.append(got - centres)
                 sil = np.array([geometry.polygon_centroid(geometry.silhouette_polygon(RIG.cameras()[cam], c, TOOL.radius_mm))[0]
                                 for c in x_cam])
                 err_sil.append(got - sil)
                 bias_sizes.append(np.linalg.norm(sil - centres, axis=1))
     rms = lambda e: float(np.sqrt(np.mean(np.sum(np.concatenate(e) ** 2, axis=1))))
-    assert rms(err_sil) <= TOL.centroid_rms_default_px, rms(err_sil)
-    assert rms(err_centre) <= TOL.centroid_rms_default_px, rms(err_centre)
-    # (in this rig, f = 620 px, the silhouette lies at most ~0.01 px outwards of the projected
-    # centre, so the corrected and uncorrected centroids differ by little; detect's own tests
-    # check the correction against the exact geometry where it is large)
+    # in this rig (f = 620 px) the silhouette lies at most ~0.01 px outwards of the projected centre
     assert np.max(np.concatenate(bias_sizes)) < 0.03
+    bound = TOL.centroid_rms_default_px if centroider == "weighted" else TOL.centroid_rms_16_px
+    assert rms(err_sil) <= bound, rms(err_sil)
+    assert rms(err_centre) <= bound, rms(err_centre)
+    if centroider == "silhouette":
+        assert rms(err_uncorrected) > 2 * rms(err_centre)  # the correction is seen
+
+
+def test_static_pose_with_the_silhouette_centroider_meets_the_accuracy_goal(renderer):
+    """Noise-free, 16x16 supersampling, the silhouette centroider with the bias correction:
+    tool position error at most 0.05 mm and rotation at most 0.01 degree at depths up to
+    1.5 m (the weighted centroid's pixelisation bias allows only ~0.1 degree there; the next
+    test holds that one to its own centroid errors)."""
+    _, runs = _static_runs(renderer, "silhouette")
+    tr = tracker(centroid_sigma_px=None)
+    depth = {id(pose): z for z, pose in STATIC}
+    for pose, bias, uvs, _ in runs:
+        if not bias or depth[id(pose)] > 1500.0:
+            continue
+        pos_err, rot_err, _ = pose_error(tr.track(*uvs).tools[TOOL.name], pose.R, pose.t)
+        assert pos_err <= 0.05 and rot_err <= 0.01, (depth[id(pose)], pos_err, rot_err)
 
 
 def test_static_pose_error_is_the_centroid_error_propagated_through_triangulation(static_runs):
@@ -133,13 +166,15 @@ def test_static_pose_error_is_the_centroid_error_propagated_through_triangulatio
     the measured centroid errors (detected minus true projections) through triangulation and
     registration: within 5% of the error plus 1 um (the second-order terms are of relative size
     centroid error / focal length, 1e-5)."""
+    _, runs = static_runs
     tr = tracker(centroid_sigma_px=None)
-    for pose, bias, uvs, cfs in static_runs:
+    depth = {id(pose): z for z, pose in STATIC}
+    for pose, bias, uvs, cfs in runs:
         if not bias:
             continue
         p = tr.track(*uvs).tools[TOOL.name]
         pos_err, rot_err, eq = pose_error(p, pose.R, pose.t)
-        if pose.t[2] <= 1500.0 + 300.0:  # camera-1 depth of poses up to 1.5 m in the rig frame
+        if depth[id(pose)] <= 1500.0:
             assert pos_err <= 0.05, pos_err
         # first-order prediction from the centroid errors
         ref1, ref2 = truth_uv(cfs[0]), truth_uv(cfs[1])
