@@ -132,8 +132,9 @@ def read_calibration(path) -> StereoRig:
         raise ImageSetError(f"{path}: calibration file not found")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise ImageSetError(f"{path}: not a readable OpenCV YAML file ({str(exc).strip().splitlines()[-1]})") from None
+    except Exception as exc:  # cv2.error, or SystemError from the bindings on some garbage
+        last = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
+        raise ImageSetError(f"{path}: not a readable OpenCV YAML file ({last})") from None
     if not fs.isOpened():
         raise ImageSetError(f"{path}: not a readable OpenCV YAML file")
 
@@ -155,8 +156,24 @@ def read_calibration(path) -> StereoRig:
             raise ImageSetError(f"{path}: {name} is missing or not an integer")
         return int(node.real())
 
+    def distortion(name):
+        """OpenCV's distortion vectors come with 4, 5, 8, 12 or 14 coefficients; tracksynth's
+        model is the first five (k1, k2, p1, p2, k3), so longer ones must be zero beyond them."""
+        node = fs.getNode(name)
+        if node.empty() or node.mat() is None:
+            raise ImageSetError(f"{path}: {name} is missing")
+        d = np.asarray(node.mat(), float).reshape(-1)
+        if d.size not in (4, 5, 8, 12, 14):
+            raise ImageSetError(f"{path}: {name} must hold 4, 5, 8, 12 or 14 coefficients, got {d.size}")
+        if not np.all(np.isfinite(d)):
+            raise ImageSetError(f"{path}: {name} holds NaN or inf")
+        if np.any(d[5:] != 0):
+            raise ImageSetError(f"{path}: {name} uses the rational, thin-prism or tilt terms "
+                                f"(coefficients 6-{d.size}); tracksynth's camera model is k1, k2, p1, p2, k3")
+        return np.concatenate([d, np.zeros(5)])[:5]
+
     w, h = integer("image_width"), integer("image_height")
-    K1, D1, K2, D2 = mat("K1", (3, 3)), mat("D1", (5,)), mat("K2", (3, 3)), mat("D2", (5,))
+    K1, D1, K2, D2 = mat("K1", (3, 3)), distortion("D1"), mat("K2", (3, 3)), distortion("D2")
     R, T = mat("R", (3, 3)), mat("T", (3,))
     fs.release()
     if abs(np.linalg.det(R) - 1.0) > 1e-6 or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
@@ -182,7 +199,8 @@ def _midpoint_rig(R, T) -> Pose:
 
 # --- writing ----------------------------------------------------------------------------------
 
-def _versions() -> dict:
+def package_versions() -> dict:
+    """Versions of Python and the packages that decide an output's bytes."""
     from importlib import metadata
 
     out = {"python": sys.version.split()[0]}
@@ -212,22 +230,57 @@ def prepare_output(out_dir, overwrite: bool) -> Path:
     return out
 
 
-class ImageSetWriter:
-    """Collects an image set in a hidden staging folder; ``commit`` puts it in place."""
+class StagedOutput:
+    """A hidden sibling folder to write an output into; ``commit`` moves it into place (an old
+    output is moved aside first and removed only once the new one is there), ``abort`` removes
+    it. Used as a context manager it aborts on any exception."""
 
-    def __init__(self, out_dir, scenario: Scenario, *, overwrite: bool = False):
+    def __init__(self, out_dir, overwrite: bool = False):
         self.out = prepare_output(out_dir, overwrite)
-        self.scenario = scenario
         self.stage = self.out.with_name(f".{self.out.name}.staging-{os.getpid()}")
         if self.stage.exists():
             shutil.rmtree(self.stage)
         self.stage.mkdir()
-        (self.stage / "cam0").mkdir()
-        (self.stage / "cam1").mkdir()
-        self._hashes: dict[str, str] = {}
-        self._frames, self._markers, self._poses = [], [], []
-        self._put("scenario.toml", scenario.to_toml().encode())
-        self._put("calibration.yaml", calibration_text(scenario.rig).encode())
+
+    def commit(self) -> Path:
+        old = None
+        if self.out.exists():
+            old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+            os.replace(self.out, old)
+        os.replace(self.stage, self.out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.out
+
+    def abort(self):
+        shutil.rmtree(self.stage, ignore_errors=True)
+
+    def __enter__(self) -> "StagedOutput":
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            self.abort()
+        return False
+
+
+class ImageSetWriter:
+    """Collects an image set in a hidden staging folder; ``commit`` puts it in place."""
+
+    def __init__(self, out_dir, scenario: Scenario, *, overwrite: bool = False):
+        text = calibration_text(scenario.rig)  # refuses what the format cannot hold, before any folder
+        self._staged = StagedOutput(out_dir, overwrite)
+        self.out, self.stage, self.scenario = self._staged.out, self._staged.stage, scenario
+        try:
+            (self.stage / "cam0").mkdir()
+            (self.stage / "cam1").mkdir()
+            self._hashes: dict[str, str] = {}
+            self._frames, self._markers, self._poses = [], [], []
+            self._put("scenario.toml", scenario.to_toml().encode())
+            self._put("calibration.yaml", text.encode())
+        except BaseException:
+            self._staged.abort()
+            raise
 
     def _put(self, rel: str, data: bytes):
         write_bytes_atomic(self.stage / rel, data)
@@ -248,33 +301,33 @@ class ImageSetWriter:
         self._put("markers.csv", _csv_bytes(MARKERS_COLUMNS, sorted(self._markers, key=order)))
         self._put("poses.csv", _csv_bytes(POSES_COLUMNS, sorted(self._poses, key=order)))
         manifest = {"format": FORMAT, "scenario": self.scenario.name, "seed": self.scenario.seed,
-                    "frames": self.scenario.frames, "noise": self.scenario.noise, "versions": _versions(),
+                    "frames": self.scenario.frames, "noise": self.scenario.noise, "versions": package_versions(),
                     **(extra or {}), "files": dict(sorted(self._hashes.items()))}
         write_bytes_atomic(self.stage / "manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())
-        # Swap in: the old set (if any) is moved aside first and removed only once the new one is in place.
-        old = None
-        if self.out.exists():
-            old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
-            os.replace(self.out, old)
-        os.replace(self.stage, self.out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return self.out
+        return self._staged.commit()
 
     def abort(self):
-        shutil.rmtree(self.stage, ignore_errors=True)
+        self._staged.abort()
 
 
 # --- reading ----------------------------------------------------------------------------------
 
-def read_csv(path) -> dict[str, np.ndarray]:
-    """A CSV with a header into columns: numeric columns as float or int arrays, others as str."""
+#: columns that are names, never numbers, whatever they look like (a tool called "007")
+TEXT_COLUMNS = ("tool", "image", "message", "camera_name")
+
+
+def read_csv(path, required: tuple = (), numeric: tuple = ()) -> dict[str, np.ndarray]:
+    """A CSV with a header into columns: numeric columns as int or float arrays, the
+    ``TEXT_COLUMNS`` and other non-numeric ones as str. ``required`` columns must be there and
+    ``numeric`` ones must hold numbers; an ImageSetError names the file, line and column."""
     path = Path(path)
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
     except OSError as exc:
         raise ImageSetError(f"{path}: cannot read ({exc.strerror})") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ImageSetError(f"{path}: not a UTF-8 CSV file ({exc})") from None
     if not rows:
         raise ImageSetError(f"{path}: empty file, expected a header line")
     header, body = rows[0], rows[1:]
@@ -284,15 +337,31 @@ def read_csv(path) -> dict[str, np.ndarray]:
     cols = {}
     for k, name in enumerate(header):
         raw = [r[k] for r in body]
-        for conv in (int, float):
-            try:
-                cols[name] = np.array([conv(v) for v in raw], dtype=conv)
-                break
-            except ValueError:
-                continue
-        else:
+        if name not in TEXT_COLUMNS:
+            for conv in (int, float):
+                try:
+                    cols[name] = np.array([conv(v) for v in raw], dtype=conv)
+                    break
+                except ValueError:
+                    continue
+        if name not in cols:
             cols[name] = np.array(raw, dtype=str)
+    missing = [c for c in required if c not in cols]
+    if missing:
+        raise ImageSetError(f"{path}: missing column {missing[0]}")
+    for c in numeric:
+        if c in cols and cols[c].dtype.kind not in "if":
+            bad = next(i for i, v in enumerate(cols[c]) if not _is_number(v))
+            raise ImageSetError(f"{path}: line {bad + 2}: {c} must be a number, got {cols[c][bad]!r}")
     return cols
+
+
+def _is_number(v) -> bool:
+    try:
+        float(v)
+        return True
+    except ValueError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -304,13 +373,29 @@ class FrameEntry:
     t_exposure_start_s: float = float("nan")
     exposure_s: float = float("nan")
 
+    @property
+    def t_capture_s(self) -> float:
+        """Mid-exposure time, the instant the image stands for."""
+        return self.t_exposure_start_s + 0.5 * self.exposure_s
+
 
 class ImageSet:
     """A folder of stereo frames with its calibration (and, for tracksynth's own sets, the
     scenario and ground truth)."""
 
-    def __init__(self, root: Path, rig: StereoRig, entries: list[FrameEntry], scenario: Scenario | None):
-        self.root, self.rig, self.entries, self.scenario = root, rig, entries, scenario
+    def __init__(self, root: Path, rig: StereoRig, entries: list[FrameEntry]):
+        self.root, self.rig, self.entries = root, rig, entries
+        self._index = {(e.frame, e.camera): e for e in entries}
+        self._scenario = None
+
+    @property
+    def scenario(self) -> Scenario | None:
+        """The set's ``scenario.toml`` (None for a plain folder), read when first asked for, so
+        that detecting a folder does not depend on it."""
+        path = self.root / "scenario.toml"
+        if self._scenario is None and path.is_file():
+            self._scenario = Scenario.load(path)
+        return self._scenario
 
     @classmethod
     def open(cls, root) -> "ImageSet":
@@ -318,12 +403,12 @@ class ImageSet:
         if not root.is_dir():
             raise ImageSetError(f"{root}: no such folder")
         rig = read_calibration(root / "calibration.yaml")
-        scenario = Scenario.load(root / "scenario.toml") if (root / "scenario.toml").is_file() else None
         if (root / "frames.csv").is_file():
-            cols = read_csv(root / "frames.csv")
-            missing = [c for c in FRAMES_COLUMNS if c not in cols]
-            if missing:
-                raise ImageSetError(f"{root / 'frames.csv'}: missing column {missing[0]}")
+            numeric = tuple(c for c in FRAMES_COLUMNS if c != "image")
+            cols = read_csv(root / "frames.csv", required=FRAMES_COLUMNS, numeric=numeric)
+            for c in ("frame", "camera"):
+                if len(cols[c]) and cols[c].dtype.kind != "i":
+                    raise ImageSetError(f"{root / 'frames.csv'}: {c} must hold integers")
             entries = [FrameEntry(int(f), int(c), root / str(im), float(a), float(b), float(e))
                        for f, c, im, a, b, e in zip(*(cols[k] for k in FRAMES_COLUMNS))]
         else:
@@ -334,17 +419,14 @@ class ImageSet:
                 entries += [FrameEntry(i, cam, p) for i, p in enumerate(files)]
             if not entries:
                 raise ImageSetError(f"{root}: no frames.csv and no images in cam0/ or cam1/")
-        return cls(root, rig, sorted(entries, key=lambda e: (e.frame, e.camera)), scenario)
+        return cls(root, rig, sorted(entries, key=lambda e: (e.frame, e.camera)))
 
     @property
     def frames(self) -> list[int]:
         return sorted({e.frame for e in self.entries})
 
     def entry(self, frame: int, camera: int) -> FrameEntry | None:
-        for e in self.entries:
-            if e.frame == frame and e.camera == camera:
-                return e
-        return None
+        return self._index.get((frame, camera))
 
     def image(self, frame: int, camera: int) -> np.ndarray:
         """The grayscale image of one frame and camera (uint8 or uint16), checked against the

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracksynth.scene import Camera
+from tracksynth.scene import Camera, TracksynthError
 
 from . import geometry
 from .glcamera import atlas_projection, pixels_to_atlas
@@ -27,6 +27,10 @@ from .glcamera import atlas_projection, pixels_to_atlas
 ZNEAR_MM = 1.0
 ZFAR_MM = 1e6
 ATLAS_PX = 2048
+
+
+class RenderError(TracksynthError):
+    """A scene the renderer cannot draw as asked."""
 
 
 @dataclass(frozen=True)
@@ -176,8 +180,8 @@ class Renderer:
                 continue
             tw, th = (u1 - u0 + 1) * s, (v1 - v0 + 1) * s
             if tw > self.atlas_px or th > self.atlas_px:
-                raise ValueError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px}px atlas "
-                                 f"holds at supersampling {s}; lower render.supersampling")
+                raise RenderError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px} px atlas "
+                                  f"holds at supersampling {s}: lower render.supersampling or move it away")
             group_boxes.append((members, u0, v0, u1, v1, tw, th))
         if not group_boxes:
             return image, drawn

@@ -5,34 +5,17 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from tracksynth.scene import TracksynthError
-
-
-def output_dir(path) -> Path:
-    """``path`` as a folder to write into, created if needed."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise TracksynthError(f"--out {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
 
 
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` so that a reader never sees a half-written file (temp file + rename)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from tracksynth.render.imageset import write_bytes_atomic
+
+    write_bytes_atomic(Path(path), text.encode("utf-8"))
 
 
 def csv_text(header: list[str], rows: list[list]) -> str:

@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-noise", action="store_true", help="noise-free images (the deterministic sensor chain)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing image set in --out")
     r.add_argument("--gl", choices=("osmesa", "egl"), help="OpenGL backend (default: $PYOPENGL_PLATFORM or osmesa)")
-    r.add_argument("--workers", type=int, default=0, help="render processes (default: one per core)")
+    r.add_argument("--workers", type=int, default=0,
+                   help="render processes (default: 1 below 200 frames, else one per core; the result is the same)")
     r.set_defaults(func=_cmd_render)
 
     lst = sub.add_parser("list", help="list the built-in scenarios", epilog="example:\n  tracksynth list",
@@ -71,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
         mod = registry.load(name)
         sp = runs.add_parser(name, help=mod.SUMMARY, formatter_class=argparse.RawDescriptionHelpFormatter,
                              epilog=f"example:\n  tracksynth run {name} --out out/{name}")
-        sp.add_argument("--out", required=True, help="output folder")
+        sp.add_argument("--out", required=True, help="output folder (refused if not empty, unless --overwrite)")
+        sp.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
         mod.add_arguments(sp)
     run.set_defaults(func=_cmd_run)
 

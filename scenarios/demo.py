@@ -2,10 +2,11 @@
 
 Render the default scenario (tool 1 crossing the working volume, camera 2 triggered 5 ms late),
 detect the markers, track the tool, evaluate against the truth, and hold the measured tip error
-against the first-order prediction made from the pixels alone:
+against the first-order model of what the two cameras see:
 
-- the timing part: camera 2's pixel shift between the two exposures, through the triangulation
-  Jacobian and the registration (``triangulate.predict.point_timing_error``);
+- the timing part: how far the tool moves between the two exposures (the scenario's motion)
+  and the pixel shift that makes in camera 2, through the triangulation Jacobian and the
+  registration (``triangulate.predict.point_timing_error``);
 - the noise part: the centroid scatter measured against the true projections, propagated to a
   tip covariance (``triangulate.predict.tip_covariance``).
 
@@ -17,8 +18,6 @@ everything is staged and moved into place at the end.
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import time
 from pathlib import Path
 
@@ -35,7 +34,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-noise", action="store_true", help="noise-free images")
     parser.add_argument("--truth", choices=TRUTHS, default="camera1",
                         help="the instant that is the truth (default: camera1, the reference camera)")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
     parser.add_argument("--gl", choices=("osmesa", "egl"), help="OpenGL backend")
 
 
@@ -77,9 +75,7 @@ def predictions(image_set, tracks_truth_instant: str):
     frames = image_set.frames
     d_tip, cov_tip = [], []
     for f in frames:
-        e0, e1 = image_set.entry(f, 0), image_set.entry(f, 1)
-        t1 = e0.t_exposure_start_s + 0.5 * e0.exposure_s
-        t2 = e1.t_exposure_start_s + 0.5 * e1.exposure_s
+        t1, t2 = image_set.entry(f, 0).t_capture_s, image_set.entry(f, 1).t_capture_s
         (R1, p1), (R2, p2) = (tuple(a[0] for a in motion.poses(np.array([t]))) for t in (t1, t2))
         X1, X2 = tool.markers @ R1.T + p1, tool.markers @ R2.T + p2
         _, _, dt = tool_error_from_points(tool, R1, p1, point_timing_error(rig, X1, X2))
@@ -128,13 +124,12 @@ def _plots(out: Path, frames, meas, d_tip, cov_tip) -> list[str]:
 
 
 def run(args) -> str:
-    from tracksynth.render.imageset import ImageSet, prepare_output, write_bytes_atomic
+    from tracksynth.render.imageset import ImageSet, StagedOutput, write_bytes_atomic
     from tracksynth.render.run import render_image_set
     from tracksynth.scene import default_scenario
 
     from .evaluate import TRUTH_TEXT, evaluate, read_tracks, summary_text, write_evaluation
 
-    out = prepare_output(args.out, args.overwrite)
     if args.frames < 2:
         from tracksynth.scene import ScenarioError
 
@@ -144,11 +139,9 @@ def run(args) -> str:
         sc = sc.replace(seed=args.seed)
     if args.no_noise:
         sc = sc.replace(noise=False)
-    stage = out.with_name(f".{out.name}.staging-{os.getpid()}")
-    shutil.rmtree(stage, ignore_errors=True)
-    stage.mkdir()
     t0 = time.perf_counter()
-    try:
+    with StagedOutput(args.out, args.overwrite) as staged:
+        stage = staged.stage
         images = stage / "images"
         rendered = render_image_set(sc, images, backend=args.gl)
         t_render = time.perf_counter() - t0
@@ -178,20 +171,11 @@ def run(args) -> str:
         write_bytes_atomic(stage / "summary.json", (json.dumps(numbers, indent=2) + "\n").encode())
         report = _report(sc, numbers, summary_text(ev), track_text, plots, TRUTH_TEXT[args.truth])
         write_bytes_atomic(stage / "report.md", report.encode())
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-        os.replace(stage, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
+        out = staged.commit()
     return (f"demo: {len(frames)} stereo pairs of tool 1 at {speed / 1000:.1f} m/s, camera 2 {dt * 1e3:+g} ms, "
             f"rendered in {t_render:.1f} s\n{summary_text(ev)}\n"
-            f"tip error RMS {meas_rms:.3f} mm; first-order prediction from the pixels {pred_rms:.3f} mm "
-            f"(timing model + noise {noise_rms:.3f} mm); what the timing model leaves: {resid_rms:.3f} mm RMS\n"
+            f"tip error RMS {meas_rms:.3f} mm; first-order prediction {pred_rms:.3f} mm "
+            f"(first-order timing model + noise {noise_rms:.3f} mm); what the timing model leaves: {resid_rms:.3f} mm RMS\n"
             f"report: {out / 'report.md'}")
 
 
@@ -212,9 +196,9 @@ The truth is the tool's pose at {truth_text}.
 ```
 
 Tip error RMS **{n['tip_error_rms_mm']:.3f} mm**, against **{n['predicted_rms_mm']:.3f} mm** predicted to
-first order from the pixels alone: camera 2's view of the tool {n['trigger_offset_s'] * 1e3:g} ms later, through
-the triangulation Jacobian and the registration (seed 000's effect for this toed-in pinhole rig), plus the
-noise: centroid scatter {n['centroid_sigma_px'][0]:.4f} / {n['centroid_sigma_px'][1]:.4f} px per axis (camera 1 / 2, measured
+first order: the tool's movement in the {n['trigger_offset_s'] * 1e3:g} ms between the two exposures, seen by
+camera 2 and passed through the triangulation Jacobian and the registration (seed 000's effect for this
+toed-in pinhole rig), plus the noise: centroid scatter {n['centroid_sigma_px'][0]:.4f} / {n['centroid_sigma_px'][1]:.4f} px per axis (camera 1 / 2, measured
 against the true projections) propagated to {n['predicted_noise_rms_mm']:.3f} mm RMS at the tip. Once the
 timing model's prediction is taken off, {n['residual_after_timing_model_rms_mm']:.3f} mm RMS remains.
 

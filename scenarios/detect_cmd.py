@@ -91,7 +91,7 @@ def _num(v) -> str:
 
 def detect_command(args) -> str:
     from tracksynth.detect import detect_blobs
-    from tracksynth.render.imageset import ImageSet, load_image, write_bytes_atomic
+    from tracksynth.render.imageset import ImageSet, load_image, package_versions, write_bytes_atomic
 
     params = params_from_args(args)  # bad values: DetectError, one line, exit 2
     root = Path(args.dir)
@@ -135,7 +135,7 @@ def detect_command(args) -> str:
         raise TracksynthError(f"{root}: no image could be read ({first_problem})")
 
     meta = {"params": {k: getattr(params, k) for k in params.field_names()}, "images": counts,
-            "blobs": len(rows), "versions": _versions()}
+            "blobs": len(rows), "versions": package_versions()}
     write_bytes_atomic(root / "detections_status.csv", _csv(STATUS_COLUMNS, status))
     write_bytes_atomic(root / "detections.json", (json.dumps(meta, indent=2) + "\n").encode())
     write_bytes_atomic(out, _csv(COLUMNS, rows))  # last: its presence means the run completed
@@ -162,15 +162,3 @@ def _csv(columns, rows) -> bytes:
     w.writerow(columns)
     w.writerows(rows)
     return buf.getvalue().encode()
-
-
-def _versions() -> dict:
-    from importlib import metadata
-
-    out = {}
-    for dist in ("tracksynth", "numpy", "opencv-contrib-python-headless"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            pass
-    return out

@@ -89,7 +89,7 @@ def truth_poses(image_set, truth: str) -> tuple[dict, dict]:
         raise EvaluationError(f"truth must be one of {', '.join(TRUTHS)}, got {truth!r}")
     times = {}
     for e in image_set.entries:
-        times.setdefault(e.frame, [np.nan, np.nan])[e.camera] = e.t_exposure_start_s + 0.5 * e.exposure_s
+        times.setdefault(e.frame, [np.nan, np.nan])[e.camera] = e.t_capture_s
     t_truth = {f: (c[0] if truth == "camera1" else c[1] if truth == "camera2" else 0.5 * (c[0] + c[1]))
                for f, c in times.items()}
     poses = {}
@@ -128,13 +128,9 @@ def read_tracks(path: Path) -> dict:
 
     if not path.is_file():
         raise EvaluationError(f"{path}: not found (run `tracksynth track {path.parent}` first)")
-    cols = read_csv(path)
     need = ("frame", "tool", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm", "tip_x_mm", "tip_y_mm", "tip_z_mm",
             "fre_mm", "n_markers", "status")
-    missing = [c for c in need if c not in cols]
-    if missing:
-        raise EvaluationError(f"{path}: missing column {missing[0]}")
-    return cols
+    return read_csv(path, required=need, numeric=tuple(c for c in need if c != "tool"))
 
 
 def evaluate(image_set, tracks: dict, tools: dict, truth: str = "midpoint", reference: str | None = None) -> Evaluation:

@@ -22,6 +22,7 @@ def add_parser(subparsers):
     p.add_argument("--truth", choices=TRUTHS, default="midpoint",
                    help="which instant is the truth (default: midpoint of the two cameras' mid-exposure times)")
     p.add_argument("--reference", metavar="TOOL", help="reference tool (CRF) for relative errors")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing DIR/evaluation.csv and .json")
     p.set_defaults(func=evaluate_command)
     return p
 
@@ -32,6 +33,8 @@ def evaluate_command(args) -> str:
     from .evaluate import EvaluationError, evaluate, read_tracks, summary_text, write_evaluation
 
     d = Path(args.dir)
+    if (d / "evaluation.csv").exists() and not args.overwrite:
+        raise EvaluationError(f"{d / 'evaluation.csv'} exists; use --overwrite to replace it")
     s = ImageSet.open(d)
     if s.scenario is None:
         raise EvaluationError(f"{d}: no scenario.toml, so no tool definitions to evaluate against")

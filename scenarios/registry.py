@@ -3,8 +3,11 @@
 Each entry names a module of this package that defines:
 
 - ``SUMMARY``: one line for ``tracksynth list``;
-- ``add_arguments(parser)``: its own options (``--out`` is added for every scenario);
-- ``run(args) -> str``: runs it, writes into ``args.out`` and returns a one-screen summary.
+- ``add_arguments(parser)``: its own options (``--out`` and ``--overwrite`` are added for every
+  scenario);
+- ``run(args) -> str``: runs it, writes into ``args.out`` (through
+  ``render.imageset.StagedOutput``, so a failed run leaves what was there) and returns a
+  one-screen summary.
 
 Modules are imported only when their scenario is run, so ``tracksynth list`` stays fast.
 """

@@ -474,17 +474,20 @@ def add_arguments(parser) -> None:
 
 def run(args) -> str:
     from tracksynth.scene import TracksynthError
-    from tracksynth.scenarios._report import csv_text, markdown_table, output_dir, write_text
+    from tracksynth.render.imageset import StagedOutput
+    from tracksynth.scenarios._report import csv_text, markdown_table, write_text
 
     step = float(args.step)
     if not (np.isfinite(step) and 0.1 <= step <= 35.0):
         raise TracksynthError(f"--step must be in [0.1, 35] cm, got {args.step}")
-    out = output_dir(args.out)
-    rows, results = reproduce(step, progress=True)
-    figures = [] if args.no_plots else heatmaps(out, step)
-    write_text(out / "table.csv", csv_text(HEADER, rows))
-    write_text(out / "table.md", markdown_table(HEADER, rows))
-    write_text(out / "report.md", report_markdown(rows, figures, step, results))
+    with StagedOutput(args.out, args.overwrite) as staged:
+        out = staged.stage
+        rows, results = reproduce(step, progress=True)
+        figures = [] if args.no_plots else heatmaps(out, step)
+        write_text(out / "table.csv", csv_text(HEADER, rows))
+        write_text(out / "table.md", markdown_table(HEADER, rows))
+        write_text(out / "report.md", report_markdown(rows, figures, step, results))
+        out = staged.commit()
     missed = [r[0] for r in rows if r[-2] != "reproduced"]
     return (f"timing: {len(rows) - len(missed)} of {len(rows)} numbers of seed 000 reproduced"
             + (f"; not: {', '.join(missed)} (reasons in the table)" if missed else "")

@@ -378,7 +378,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> str:
     from tracksynth.scene import TracksynthError
-    from tracksynth.scenarios._report import csv_text, output_dir, write_text
+    from tracksynth.render.imageset import StagedOutput
+    from tracksynth.scenarios._report import csv_text, write_text
 
     M, N = args.orientations, args.samples
     if M < 2:
@@ -387,25 +388,31 @@ def run(args) -> str:
         raise TracksynthError(f"--samples must be >= 10 (the tests need a covariance), got {N}")
     if args.workers < 1:
         raise TracksynthError(f"--workers must be >= 1, got {args.workers}")
+    if not 0 <= args.seed < 2 ** 63:
+        raise TracksynthError(f"--seed must be an integer in [0, 2^63), got {args.seed}")
     tools = tuple(t.strip() for t in args.tools.split(",") if t.strip())
     bad = [t for t in tools if t not in TOOLS]
     if bad or not tools:
         raise TracksynthError(f"--tools must name tool1 and/or tool2, got {args.tools!r}")
-    out = output_dir(args.out)
-    t0 = time.perf_counter()
-    results = reproduce(M, N, args.seed, tools, args.workers, progress=True)
-    elapsed = time.perf_counter() - t0
-    for n, tool in enumerate(TOOLS, 1):
-        if tool in tools:
-            write_text(out / f"table{n}.csv", csv_text(TABLE_HEADER, table_rows(results, tool)))
-    write_text(out / "orientations.csv", csv_text(ORIENTATION_HEADER, orientation_rows(results)))
-    fig = False if args.no_plots else figure3(results, out / "fig3.png")
-    args_text = f"M = {M} orientations, Ns = {N} samples, seed {args.seed}, tools {', '.join(tools)}"
-    write_text(out / "report.md", report_markdown(results, args_text, elapsed, fig))
+    with StagedOutput(args.out, args.overwrite) as staged:
+        out = staged.stage
+        t0 = time.perf_counter()
+        results = reproduce(M, N, args.seed, tools, args.workers, progress=True)
+        elapsed = time.perf_counter() - t0
+        written = []
+        for n, tool in enumerate(TOOLS, 1):
+            if tool in tools:
+                write_text(out / f"table{n}.csv", csv_text(TABLE_HEADER, table_rows(results, tool)))
+                written.append(f"table{n}.csv")
+        write_text(out / "orientations.csv", csv_text(ORIENTATION_HEADER, orientation_rows(results)))
+        fig = False if args.no_plots else figure3(results, out / "fig3.png")
+        args_text = f"M = {M} orientations, Ns = {N} samples, seed {args.seed}, tools {', '.join(tools)}"
+        write_text(out / "report.md", report_markdown(results, args_text, elapsed, fig))
+        out = staged.commit()
     s = [r.summary() for r in results]
     lo1, lo2 = min(x["accepted_1_pct"] for x in s), min(x["accepted_2_pct"] for x in s)
     dmin, dmax = min(x["rms_diff_min_pct"] for x in s), max(x["rms_diff_max_pct"] for x in s)
     return (f"tool-tip-crf: {len(results)} cases x {M} orientations x {N} samples in {elapsed:.1f} s\n"
             f"accepted test 1 >= {lo1:.0f} %, test 2 >= {lo2:.0f} % (paper: >= 93 %, >= 94 %); "
             f"RMS difference in [{dmin:.2f}, {dmax:.2f}] % (paper: [-4.23, 4.41] %)\n"
-            f"wrote {out}/table1.csv, table2.csv, orientations.csv, report.md" + (", fig3.png" if fig else ""))
+            f"wrote {out}/{', '.join(written)}, orientations.csv, report.md" + (", fig3.png" if fig else ""))

@@ -67,6 +67,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--init-from-truth", action="store_true",
                    help="start from the true poses of the first frame (DIR/poses.csv), as a real system is "
                         "initialised: without it a symmetric tool's first pose is a guess")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing DIR/tracks.csv")
     p.add_argument("--use-flagged", action="store_true",
                    help="also use blobs flagged BORDER or MERGED (default: left out, their centroids are biased)")
     p.set_defaults(func=track_command)
@@ -87,6 +88,8 @@ def load_tools(path: Path) -> tuple:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         _fail(f"{path}: cannot read ({exc.strerror})")
+    except UnicodeDecodeError as exc:
+        _fail(f"{path}: not a UTF-8 text file ({exc.reason})")
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
@@ -165,7 +168,8 @@ def initial_poses(d: Path, frame: int) -> dict:
     path = d / "poses.csv"
     if not path.is_file():
         _fail(f"{path}: not found; --init-from-truth needs the ground truth of an image set")
-    cols = read_csv(path)
+    cols = read_csv(path, required=("frame", "camera", "tool", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm"),
+                    numeric=("frame", "camera", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm"))
     out = {}
     for i in np.flatnonzero((cols["frame"] == frame) & (cols["camera"] == 0)):
         q = [cols[k][i] for k in ("qx", "qy", "qz", "qw")]
@@ -199,6 +203,8 @@ def track_command(args) -> str:
     d = Path(args.dir)
     if not d.is_dir():
         _fail(f"{d}: not a folder")
+    if (d / "tracks.csv").exists() and not args.overwrite:
+        _fail(f"{d / 'tracks.csv'} exists; use --overwrite to replace it")
     rig = read_calibration(d / "calibration.yaml")
     tools = load_tools(Path(args.tools) if args.tools else d / "scenario.toml")
     sigma = args.centroid_sigma_px if args.centroid_sigma_px and args.centroid_sigma_px > 0 else None

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from .validation import ScenarioError, check_real, check_vector
+from .validation import ScenarioError, check_points, check_real, check_vector
 from .pose import Pose
 
 
@@ -97,11 +97,11 @@ class Keyframes:
         n = len(times)
         if n < 2 or np.any(np.diff(times) <= 0):
             raise ScenarioError("times_s must hold at least 2 strictly increasing times")
-        for name in ("positions_mm", "rotvecs_rad"):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (n, 3) or not np.all(np.isfinite(arr)):
-                raise ScenarioError(f"{name} must be {n} finite [x, y, z] rows (one per time), got shape {arr.shape}")
-            object.__setattr__(self, name, tuple(tuple(map(float, r)) for r in arr))
+        for name, unit in (("positions_mm", "mm"), ("rotvecs_rad", "rad")):
+            rows = check_points(name, getattr(self, name), unit=unit)
+            if len(rows) != n:
+                raise ScenarioError(f"{name} must have {n} rows [x, y, z], one per time, got {len(rows)}")
+            object.__setattr__(self, name, rows)
 
     def poses(self, t):
         t = np.asarray(t, dtype=float)

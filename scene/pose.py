@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .validation import check_vector
+from .validation import ScenarioError, check_vector
 
 
 @dataclass(frozen=True)
@@ -24,8 +24,15 @@ class Pose:
     t_mm: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
-        object.__setattr__(self, "rotvec_rad", check_vector("rotvec_rad", self.rotvec_rad, 3))
-        object.__setattr__(self, "t_mm", check_vector("t_mm", self.t_mm, 3, unit="mm"))
+        rv = check_vector("rotvec_rad", self.rotvec_rad, 3)
+        t = check_vector("t_mm", self.t_mm, 3, unit="mm")
+        # beyond these a rotation angle or a distance means nothing and breaks the arithmetic
+        if max(map(abs, rv)) > 1e3:
+            raise ScenarioError(f"rotvec_rad must be within [-1000, 1000] rad per component, got {rv}")
+        if max(map(abs, t)) > 1e8:
+            raise ScenarioError(f"t_mm must be within [-1e8, 1e8] mm per component, got {t}")
+        object.__setattr__(self, "rotvec_rad", rv)
+        object.__setattr__(self, "t_mm", t)
 
     @classmethod
     def from_matrix(cls, T: np.ndarray) -> "Pose":

@@ -28,6 +28,10 @@ class StereoRig:
     def __post_init__(self):
         if not isinstance(self.camera1, Camera) or not isinstance(self.camera2, Camera):
             raise ScenarioError("rig.camera1 and rig.camera2 must be cameras")
+        c1, c2 = self.camera1, self.camera2
+        if (c1.width_px, c1.height_px) != (c2.width_px, c2.height_px):
+            raise ScenarioError(f"rig.camera2: image size {c2.width_px}x{c2.height_px} must equal camera 1's "
+                                f"{c1.width_px}x{c1.height_px} (calibration.yaml holds one size)")
         b = float(np.linalg.norm(self.T_cam2_cam1.t))
         if b < 1.0:
             raise ScenarioError(f"rig.T_cam2_cam1.t_mm: baseline must be >= 1 mm, got {b:g} mm")

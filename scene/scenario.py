@@ -160,6 +160,8 @@ class Scenario:
             text = p.read_text(encoding="utf-8")
         except OSError as exc:
             raise ScenarioError(f"cannot read scenario {p}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
         try:
             return cls.from_toml(text)
         except ScenarioError as exc:

@@ -6,7 +6,9 @@ at the centroid of the markers, markers in the z = 0 plane.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -36,18 +38,22 @@ class ToolBody:
         object.__setattr__(self, "extents_mm", ext)
 
     def trimesh(self):
-        """The body as a trimesh in the tool frame, subdivided so that straight edges stay
-        close to the distorted projection."""
-        import trimesh
+        """The body as a trimesh in the tool frame (built once per body; treat it as read-only)."""
+        return _body_mesh(self)
 
-        if self.kind == "box":
-            m = trimesh.creation.box(extents=self.extents_mm)
-        elif self.kind == "cylinder":
-            m = trimesh.creation.cylinder(radius=self.extents_mm[0], height=self.extents_mm[2], sections=48)
-        else:
-            m = trimesh.creation.icosphere(subdivisions=3, radius=self.extents_mm[0])
-        m.apply_transform(self.T_tool_body.matrix)
-        return m
+
+@lru_cache(maxsize=64)
+def _body_mesh(body: ToolBody):
+    import trimesh
+
+    if body.kind == "box":
+        m = trimesh.creation.box(extents=body.extents_mm)
+    elif body.kind == "cylinder":
+        m = trimesh.creation.cylinder(radius=body.extents_mm[0], height=body.extents_mm[2], sections=48)
+    else:
+        m = trimesh.creation.icosphere(subdivisions=3, radius=body.extents_mm[0])
+    m.apply_transform(body.T_tool_body.matrix)
+    return m
 
 
 @dataclass(frozen=True)
@@ -74,8 +80,8 @@ class MarkerTool:
     body: ToolBody | None = None
 
     def __post_init__(self):
-        if not isinstance(self.name, str) or not self.name or "," in self.name:
-            raise ScenarioError(f"name must be a non-empty string without commas, got {self.name!r}")
+        if not isinstance(self.name, str) or not re.fullmatch(r"[A-Za-z0-9_.+-]{1,64}", self.name):
+            raise ScenarioError(f"name must be 1-64 letters, digits or _.+- (it names CSV rows), got {self.name!r}")
         object.__setattr__(self, "markers_mm", check_points("markers_mm", self.markers_mm, min_count=3))
         check_real("radius_mm", self.radius_mm, 0.0, 100.0, lo_open=True, unit="mm")
         object.__setattr__(self, "tip_mm", check_vector("tip_mm", self.tip_mm, 3, unit="mm"))

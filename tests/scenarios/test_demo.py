@@ -51,7 +51,7 @@ def test_evaluate_states_the_truth_instant_and_the_instant_changes_the_answer(de
     images = demo[0] / "images"
     errs = {}
     for truth, words in (("camera1", "camera 1's"), ("camera2", "camera 2's"), ("midpoint", "midpoint")):
-        r = cli("evaluate", images, "--truth", truth)
+        r = cli("evaluate", images, "--truth", truth, "--overwrite")
         assert r.returncode == 0 and words in r.stdout.splitlines()[0]
         s = json.loads((images / "evaluation.json").read_text())
         assert s["truth"] == truth
@@ -63,5 +63,7 @@ def test_evaluate_states_the_truth_instant_and_the_instant_changes_the_answer(de
 def test_evaluate_bad_input(tmp_path, demo):
     r = cli("evaluate", tmp_path)
     assert r.returncode == 2 and "calibration file not found" in r.stderr
-    r = cli("evaluate", demo[0] / "images", "--reference", "nope")
+    r = cli("evaluate", demo[0] / "images", "--reference", "nope", "--overwrite")
     assert r.returncode == 2 and "reference tool 'nope'" in r.stderr
+    r = cli("evaluate", demo[0] / "images")
+    assert r.returncode == 2 and "evaluation.csv exists; use --overwrite" in r.stderr
