@@ -44,7 +44,3 @@ class ExposureTiming:
         """(start, end) of the exposure window for trigger times."""
         start = np.asarray(t_trigger_s, dtype=float) + self.exposure_delay_s
         return start, start + self.exposure_s
-
-    def capture_time(self, t_trigger_s: np.ndarray) -> np.ndarray:
-        """Mid-exposure time for trigger times."""
-        return np.asarray(t_trigger_s, dtype=float) + self.exposure_delay_s + 0.5 * self.exposure_s

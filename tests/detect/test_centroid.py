@@ -24,7 +24,10 @@ def bound(r):
 # Accuracy on box-sampled flat discs, 2.5 <= r <= 5 px, any sub-pixel phase (worst case over
 # 10^3 random radii and phases: binary 0.25 px, ellipse 0.053 px, gaussian 0.068 px, weighted
 # 0.010 px; about 30 % margin added).
-ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.09, "silhouette": None}
+#: silhouette: the exact model of the image, so what is left is the image's: 8-bit rounding
+#: (q/sqrt(12) per pixel over a 2.5 px disc of 192 DN: 4e-4 px, 5 sigma 2e-3) plus the 16x16
+#: point sampling of the synthetic coverage (~1e-3 px)
+ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.09, "silhouette": 0.004}
 
 
 @pytest.mark.parametrize("name", CENTROIDERS)

@@ -87,8 +87,8 @@ def test_centroids_at_default_and_16x16_supersampling(renderer, name):
     assert box16 <= TOL.centroid_rms_16_px, box16
     assert box16 < box4  # shrinking as supersampling grows
     # what remains against the silhouette centre at 16x16 is the pixelisation bias of the image
-    pixelisation = et16 - eb16
-    assert true16 <= float(np.sqrt(np.mean(np.sum(pixelisation ** 2, 1)))) + TOL.centroid_rms_16_px
+    assert true16 <= TOL.pixelisation_px, true16
+    assert float(np.sqrt(np.mean(np.sum((et16 - eb16) ** 2, 1)))) <= TOL.pixelisation_px
 
 
 def test_silhouette_centre_is_not_the_projected_sphere_centre():

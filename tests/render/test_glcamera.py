@@ -34,18 +34,19 @@ def test_perspective_path_puts_a_sphere_where_cv2_projectPoints_says():
         r.close()
 
 
-def test_atlas_fills_exactly_the_pixels_whose_samples_a_square_covers():
-    """A big square with edges at known sub-pixel positions: with one sample per pixel
-    (supersampling 1, offset 0) a pixel is lit iff its centre is inside; with 4x4 its value is
-    the covered fraction of its 16 samples. A square is drawn as a sphere cap would be, through
-    Renderer.coverage's tile path, so the same mapping is tested."""
-    cam = Camera(64, 64, 1000.0, 1000.0, 31.5, 31.5)
-    # a sphere far away is a disc; use a large disc and check its edge pixels against its area
+def test_atlas_path_fills_the_pixels_cv2_projectPoints_says():
+    """The renderer's own path (numpy projection into the tile atlas, orthographic pyrender
+    camera, read-back): a sphere's pixels against the exact per-pixel areas of its silhouette
+    computed from cv2.projectPoints of its tangent circle, with lens distortion on. A half-pixel
+    or a flipped-axis slip shows as errors of order 1 on the edge pixels."""
+    cam = Camera(64, 64, 1000.0, 1000.0, 31.5, 31.7, -0.3, 0.1, 1e-3, -2e-3, 0.0)
     r = Renderer()
     try:
-        C = np.array([0.3, -0.2, 100.0])  # centre at (34.5, 29.5) px, radius ~ 10 px
+        C = np.array([0.3, -0.2, 100.0])  # centre near (34.5, 29.7) px, radius ~ 10 px
         img, _ = r.coverage(cam, Spheres(C[None, None], np.array([1.0]), np.ones(1)), supersampling=16)
-        poly = geometry.silhouette_polygon(cam, C, 1.0, 4096)
+        rim, _, _ = geometry.sphere_caps(C, 1.0, 4096, 1)
+        uv, _ = cv2.projectPoints(rim[-4096:], np.zeros(3), np.zeros(3), cam.K, cam.D)
+        poly = uv.reshape(-1, 2)
         exact = geometry.pixel_coverage(poly, 0, 0, 63, 63)
         # 256 samples per pixel: an edge pixel's value is off by at most about one sample row
         # (1/16) and on average far less

@@ -138,7 +138,7 @@ def test_detected_centroids_are_the_silhouette_centres_or_with_correction_the_sp
     rms = lambda e: float(np.sqrt(np.mean(np.sum(np.concatenate(e) ** 2, axis=1))))
     # in this rig (f = 620 px) the silhouette lies at most ~0.01 px outwards of the projected centre
     assert np.max(np.concatenate(bias_sizes)) < 0.03
-    bound = TOL.centroid_rms_default_px if centroider == "weighted" else TOL.centroid_rms_16_px
+    bound = TOL.pixelisation_px if centroider == "weighted" else TOL.centroid_rms_16_px
     assert rms(err_sil) <= bound, rms(err_sil)
     assert rms(err_centre) <= bound, rms(err_centre)
     if centroider == "silhouette":
