@@ -37,11 +37,11 @@ class RenderError(TracksynthError):
 class Spheres:
     """Spheres to draw in one camera over one exposure.
 
-    centres : (n_instants, K, 3) camera frame, mm; radius : (K,) mm; brightness : (K,) relative.
+    centres_mm : (n_instants, K, 3) camera frame; radius_mm : (K,); brightness : (K,) relative.
     """
 
-    centres: np.ndarray
-    radius: np.ndarray
+    centres_mm: np.ndarray
+    radius_mm: np.ndarray
     brightness: np.ndarray
 
 
@@ -119,14 +119,14 @@ class Renderer:
         """Exposure-averaged coverage image (H, W) float32 of the spheres, and a (K,) bool array
         of which spheres were drawn at all (in front of the camera and near the image).
 
-        Every instant i of ``spheres.centres`` is drawn with sub-pixel grid offset
+        Every instant i of ``spheres.centres_mm`` is drawn with sub-pixel grid offset
         ``geometry.pass_offsets(n)[i]``; the image is the mean over instants.
         """
         H, W = camera.height_px, camera.width_px
         image = np.zeros((H, W), np.float32)
-        C = np.asarray(spheres.centres, float)
+        C = np.asarray(spheres.centres_mm, float)
         n, K = C.shape[:2]
-        r = np.asarray(spheres.radius, float)
+        r = np.asarray(spheres.radius_mm, float)
         if K == 0:
             return image, np.zeros(0, bool)
         # Drawable: wholly in front of the near plane at every instant, centre not far off-image.

@@ -22,6 +22,9 @@ def add_parser(subparsers):
     p.add_argument("--truth", choices=TRUTHS, default="midpoint",
                    help="which instant is the truth (default: midpoint of the two cameras' mid-exposure times)")
     p.add_argument("--reference", metavar="TOOL", help="reference tool (CRF) for relative errors")
+    p.add_argument("--tools", metavar="FILE.toml",
+                   help="tool definitions (default: DIR/scenario.toml; with --tools, a set without its scenario "
+                        "is evaluated against DIR/poses.csv)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing DIR/evaluation.csv and .json")
     p.set_defaults(func=evaluate_command)
     return p
@@ -36,9 +39,14 @@ def evaluate_command(args) -> str:
     if (d / "evaluation.csv").exists() and not args.overwrite:
         raise EvaluationError(f"{d / 'evaluation.csv'} exists; use --overwrite to replace it")
     s = ImageSet.open(d)
-    if s.scenario is None:
-        raise EvaluationError(f"{d}: no scenario.toml, so no tool definitions to evaluate against")
-    tools = {ti.tool.name: ti.tool for ti in s.scenario.tools}
+    if args.tools:
+        from .track_cmd import load_tools
+
+        tools = {t.name: t for t in load_tools(Path(args.tools))}
+    elif s.scenario is not None:
+        tools = {ti.tool.name: ti.tool for ti in s.scenario.tools}
+    else:
+        raise EvaluationError(f"{d}: no scenario.toml; give the tool definitions with --tools FILE.toml")
     ev = evaluate(s, read_tracks(d / "tracks.csv"), tools, args.truth, args.reference)
     csv_path, json_path = write_evaluation(ev, d)
     return f"{summary_text(ev)}\nwrote {csv_path} and {json_path}"

@@ -67,3 +67,26 @@ def test_evaluate_bad_input(tmp_path, demo):
     assert r.returncode == 2 and "reference tool 'nope'" in r.stderr
     r = cli("evaluate", demo[0] / "images")
     assert r.returncode == 2 and "evaluation.csv exists; use --overwrite" in r.stderr
+
+
+def test_evaluate_without_the_scenario_uses_poses_csv_and_agrees(demo, tmp_path):
+    """A set without scenario.toml (a user's copy, say) is evaluated with --tools against its
+    poses.csv; at camera 1's instant that is the same truth the scenario's motion gives."""
+    import shutil
+
+    src = demo[0] / "images"
+    d = tmp_path / "plain"
+    shutil.copytree(src, d)
+    (d / "scenario.toml").unlink()
+    (d / "evaluation.csv").unlink(missing_ok=True)
+    tools = tmp_path / "tools.toml"
+    tools.write_text('[[tools]]\nbuiltin = "tool1"\n')
+    r = cli("evaluate", d, "--truth", "camera1", "--tools", tools)
+    assert r.returncode == 0, r.stderr
+    a = json.loads((d / "evaluation.json").read_text())["tools"]["tool1"]
+    r = cli("evaluate", src, "--truth", "camera1", "--overwrite")
+    b = json.loads((src / "evaluation.json").read_text())["tools"]["tool1"]
+    for k in ("pos_err_mm", "rot_err_deg", "tip_err_mm"):
+        assert a[k]["rms"] == pytest.approx(b[k]["rms"], rel=1e-9)
+    r = cli("evaluate", d, "--overwrite")
+    assert r.returncode == 2 and "give the tool definitions with --tools" in r.stderr
