@@ -162,7 +162,10 @@ def read_calibration(path) -> StereoRig:
         node = fs.getNode(name)
         if node.empty() or node.mat() is None:
             raise ImageSetError(f"{path}: {name} is missing")
-        d = np.asarray(node.mat(), float).reshape(-1)
+        m = np.asarray(node.mat(), float)
+        if m.ndim != 2 or min(m.shape) != 1:
+            raise ImageSetError(f"{path}: {name} must be a row or a column of coefficients, got {m.shape}")
+        d = m.reshape(-1)
         if d.size not in (4, 5, 8, 12, 14):
             raise ImageSetError(f"{path}: {name} must hold 4, 5, 8, 12 or 14 coefficients, got {d.size}")
         if not np.all(np.isfinite(d)):
@@ -212,13 +215,29 @@ def package_versions() -> dict:
     return out
 
 
+#: written into every output folder tracksynth makes: ``--overwrite`` replaces only such folders
+OUTPUT_MARK = ".tracksynth-output"
+
+
 def prepare_output(out_dir, overwrite: bool) -> Path:
-    """Check that ``out_dir`` may be written, before anything is rendered; returns it resolved."""
+    """Check that ``out_dir`` may be written, before anything is rendered; returns it resolved.
+
+    A non-empty folder is refused; with ``overwrite`` it is replaced only if tracksynth made it
+    (it holds ``OUTPUT_MARK``) and it is neither the working folder nor one above it, so that a
+    mistyped ``--out`` never deletes a user's data.
+    """
     out = Path(out_dir).resolve()
     if out.exists() and not out.is_dir():
         raise ImageSetError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise ImageSetError(f"output folder {out} is not empty; use --overwrite to replace it")
+    if out.is_dir() and any(out.iterdir()):
+        if not overwrite:
+            raise ImageSetError(f"output folder {out} is not empty; use --overwrite to replace it")
+        if not (out / OUTPUT_MARK).is_file():
+            raise ImageSetError(f"output folder {out} is not empty and was not made by tracksynth; "
+                                f"refusing to replace it, even with --overwrite")
+        cwd = Path.cwd().resolve()
+        if out == cwd or out in cwd.parents:
+            raise ImageSetError(f"refusing to replace {out}: it is the working folder or holds it")
     parent = out.parent
     if not parent.exists():
         try:
@@ -241,6 +260,7 @@ class StagedOutput:
         if self.stage.exists():
             shutil.rmtree(self.stage)
         self.stage.mkdir()
+        (self.stage / OUTPUT_MARK).write_text("made by tracksynth; `--overwrite` may replace this folder\n")
 
     def commit(self) -> Path:
         old = None
@@ -274,7 +294,8 @@ class ImageSetWriter:
         try:
             (self.stage / "cam0").mkdir()
             (self.stage / "cam1").mkdir()
-            self._hashes: dict[str, str] = {}
+            self._hashes: dict[str, str] = {
+                OUTPUT_MARK: hashlib.sha256((self.stage / OUTPUT_MARK).read_bytes()).hexdigest()}
             self._frames, self._markers, self._poses = [], [], []
             self._put("scenario.toml", scenario.to_toml().encode())
             self._put("calibration.yaml", text.encode())
@@ -409,6 +430,13 @@ class ImageSet:
             for c in ("frame", "camera"):
                 if len(cols[c]) and cols[c].dtype.kind != "i":
                     raise ImageSetError(f"{root / 'frames.csv'}: {c} must hold integers")
+            if len(cols["camera"]) and not np.all(np.isin(cols["camera"], (0, 1))):
+                bad = int(np.flatnonzero(~np.isin(cols["camera"], (0, 1)))[0])
+                raise ImageSetError(f"{root / 'frames.csv'}: line {bad + 2}: camera must be 0 or 1, got {cols['camera'][bad]}")
+            keys = list(zip(cols["frame"].tolist(), cols["camera"].tolist()))
+            if len(set(keys)) != len(keys):
+                raise ImageSetError(f"{root / 'frames.csv'}: frame {next(k for k in keys if keys.count(k) > 1)} "
+                                    f"is listed twice for one camera")
             entries = [FrameEntry(int(f), int(c), root / str(im), float(a), float(b), float(e))
                        for f, c, im, a, b, e in zip(*(cols[k] for k in FRAMES_COLUMNS))]
         else:
@@ -437,11 +465,18 @@ class ImageSet:
         return load_image(e.image, self.rig.camera1.width_px, self.rig.camera1.height_px)
 
     def ground_truth(self, name: str) -> dict[str, np.ndarray]:
-        """``markers`` or ``poses`` columns; ImageSetError if the set has none."""
+        """``markers`` or ``poses`` columns, checked; ImageSetError if the set has none."""
+        columns = {"markers": MARKERS_COLUMNS, "poses": POSES_COLUMNS}[name]
         path = self.root / f"{name}.csv"
         if not path.is_file():
             raise ImageSetError(f"{path}: not found (is {self.root} a tracksynth image set?)")
-        return read_csv(path)
+        cols = read_csv(path, required=columns, numeric=tuple(c for c in columns if c != "tool"))
+        for c in ("frame", "camera") + (("marker", "visible") if name == "markers" else ()):
+            if len(cols[c]) and cols[c].dtype.kind != "i":
+                raise ImageSetError(f"{path}: {c} must hold integers")
+        if len(cols["camera"]) and not np.all(np.isin(cols["camera"], (0, 1))):
+            raise ImageSetError(f"{path}: camera must be 0 or 1")
+        return cols
 
 
 def load_image(path: Path, width: int, height: int) -> np.ndarray:

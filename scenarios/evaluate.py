@@ -108,10 +108,15 @@ def truth_poses(image_set, truth: str) -> tuple[dict, dict]:
         q = [cols[k][i] for k in ("qx", "qy", "qz", "qw")]
         rows[(int(cols["frame"][i]), str(cols["tool"][i]), int(cols["camera"][i]))] = (
             Rotation.from_quat(q), np.array([cols[k][i] for k in ("tx_mm", "ty_mm", "tz_mm")]))
+    missing = sorted({(f, tool) for f, tool, cam in rows if cam == 1} - {(f, tool) for f, tool, cam in rows if cam == 0})
+    if missing:
+        raise EvaluationError(f"poses.csv has no camera-1 row for frame {missing[0][0]}, tool {missing[0][1]!r}")
     for (f, tool, cam) in list(rows):
         if cam != 0:
             continue
         r0, p0 = rows[(f, tool, 0)]
+        if (f, tool, 1) not in rows and truth != "camera1":
+            raise EvaluationError(f"poses.csv has no camera-2 row for frame {f}, tool {tool!r}")
         r1, p1 = rows.get((f, tool, 1), (r0, p0))
         if truth == "camera1":
             poses[(f, tool)] = (r0.as_matrix(), p0)
@@ -156,7 +161,7 @@ def evaluate(image_set, tracks: dict, tools: dict, truth: str = "midpoint", refe
                           int(tracks["status"][i]))
     for (f, tool), (R, t, tip, found, fre, n_markers, status) in sorted(est.items()):
         if tool not in tools:
-            raise EvaluationError(f"tracks name tool {tool!r}, which the image set does not define")
+            raise EvaluationError(f"tracks name tool {tool!r}, which the tool definitions do not define")
         if (f, tool) not in truth_T:
             raise EvaluationError(f"no ground truth for frame {f}, tool {tool!r}")
         Rt, pt = truth_T[(f, tool)]

@@ -6,9 +6,10 @@ import argparse
 from pathlib import Path
 
 EPILOG = """examples:
-  tracksynth evaluate out/default                      # truth at the midpoint of the two exposures
-  tracksynth evaluate out/default --truth camera1      # truth at camera 1's mid-exposure time
-  tracksynth evaluate out/crf --reference crf64        # tip errors also in the reference tool's frame
+  tracksynth evaluate out/default                              # truth at the midpoint of the two exposures
+  tracksynth evaluate out/default --truth camera1 --overwrite  # again, at camera 1's mid-exposure time
+  tracksynth evaluate out/crf --reference crf64                # tip errors also in the reference tool's frame
+  tracksynth evaluate my_copy --tools tools.toml               # no scenario.toml: truth from poses.csv
 """
 
 
@@ -36,8 +37,9 @@ def evaluate_command(args) -> str:
     from .evaluate import EvaluationError, evaluate, read_tracks, summary_text, write_evaluation
 
     d = Path(args.dir)
-    if (d / "evaluation.csv").exists() and not args.overwrite:
-        raise EvaluationError(f"{d / 'evaluation.csv'} exists; use --overwrite to replace it")
+    for name in ("evaluation.csv", "evaluation.json"):
+        if (d / name).exists() and not args.overwrite:
+            raise EvaluationError(f"{d / name} exists; use --overwrite to replace it")
     s = ImageSet.open(d)
     if args.tools:
         from .track_cmd import load_tools

@@ -138,6 +138,8 @@ def read_detections(path: Path, use_flagged: bool) -> dict[int, tuple[np.ndarray
     if not use_flagged and "flags" in cols and n:
         from tracksynth.detect import BlobFlag
 
+        if cols["flags"].dtype.kind != "i":
+            _fail(f"{path}: column flags must hold integers")
         flags = cols["flags"].astype(np.int64)
         keep = (flags & int(BlobFlag.BORDER | BlobFlag.MERGED)) == 0
     out: dict[int, tuple] = {}

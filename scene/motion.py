@@ -38,8 +38,9 @@ class Linear:
 
     def __post_init__(self):
         object.__setattr__(self, "velocity_mm_s", check_vector("velocity_mm_s", self.velocity_mm_s, 3, unit="mm/s"))
-        object.__setattr__(self, "angular_velocity_rad_s",
-                           check_vector("angular_velocity_rad_s", self.angular_velocity_rad_s, 3, unit="rad/s"))
+        w = check_vector("angular_velocity_rad_s", self.angular_velocity_rad_s, 3, unit="rad/s")
+        _bounded("angular_velocity_rad_s", w, 1e3, "rad/s")
+        object.__setattr__(self, "angular_velocity_rad_s", w)
 
     def poses(self, t):
         t = np.asarray(t, dtype=float)
@@ -68,6 +69,7 @@ class Pivot:
     def __post_init__(self):
         for name, unit in (("pivot_mm", "mm"), ("tip_mm", "mm"), ("rotvec_rad", "rad")):
             object.__setattr__(self, name, check_vector(name, getattr(self, name), 3, unit=unit))
+        _bounded("rotvec_rad", self.rotvec_rad, 1e3, "rad")
         check_real("tilt_rad", self.tilt_rad, 0.0, 1.5, unit="rad")
         check_real("precession_rad_s", self.precession_rad_s, -1e3, 1e3, unit="rad/s")
         check_real("phase_rad", self.phase_rad, -1e3, 1e3, unit="rad")
@@ -99,6 +101,8 @@ class Keyframes:
             raise ScenarioError("times_s must hold at least 2 strictly increasing times")
         for name, unit in (("positions_mm", "mm"), ("rotvecs_rad", "rad")):
             rows = check_points(name, getattr(self, name), unit=unit)
+            if name == "rotvecs_rad":
+                _bounded(name, np.ravel(rows), 1e3, "rad")
             if len(rows) != n:
                 raise ScenarioError(f"{name} must have {n} rows [x, y, z], one per time, got {len(rows)}")
             object.__setattr__(self, name, rows)
@@ -112,6 +116,12 @@ class Keyframes:
         pos = np.asarray(self.positions_mm)
         p = np.stack([np.interp(tc, times, pos[:, k]) for k in range(3)], axis=-1).reshape(t.shape + (3,))
         return R, p
+
+
+def _bounded(name: str, values, limit: float, unit: str) -> None:
+    """Rotations beyond +-1000 rad (or rad/s) mean nothing and break the quaternion arithmetic."""
+    if max(abs(float(v)) for v in values) > limit:
+        raise ScenarioError(f"{name} must be within [-{limit:g}, {limit:g}] {unit} per component, got {tuple(values)}")
 
 
 MOTIONS = {cls.kind: cls for cls in (Static, Linear, Pivot, Keyframes)}

@@ -24,10 +24,11 @@ def bound(r):
 # Accuracy on box-sampled flat discs, 2.5 <= r <= 5 px, any sub-pixel phase (worst case over
 # 10^3 random radii and phases: binary 0.25 px, ellipse 0.053 px, gaussian 0.068 px, weighted
 # 0.010 px; about 30 % margin added).
-#: silhouette: the exact model of the image, so what is left is the image's: 8-bit rounding
-#: (q/sqrt(12) per pixel over a 2.5 px disc of 192 DN: 4e-4 px, 5 sigma 2e-3) plus the 16x16
-#: point sampling of the synthetic coverage (~1e-3 px)
-ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.09, "silhouette": 0.004}
+#: silhouette: the exact model of the image, so what is left is the image's own error; for it
+#: the disc is drawn with 64x64 point samples per pixel (an edge pixel's coverage is then off by
+#: at most ~1/64 of its edge length; measured on the centre: < 2e-4 px), bound 1e-3 px
+ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.09, "silhouette": 1e-3}
+SS_FOR = {"silhouette": 64}
 
 
 @pytest.mark.parametrize("name", CENTROIDERS)
@@ -35,7 +36,7 @@ ACCURACY_PX = {"weighted": None, "binary": 0.33, "ellipse": 0.07, "gaussian": 0.
 @given(off=st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0)), r=st.floats(2.5, 5.0))
 def test_centroiders_find_a_disc(name, off, r):
     c = np.array([18.0, 17.0]) + off
-    img = S.to_dn(S.discs_coverage((36, 38), c, r, N_SS), 200.0, 8.0)
+    img = S.to_dn(S.discs_coverage((36, 38), c, r, SS_FOR.get(name, N_SS)), 200.0, 8.0)
     b = detect_blobs(img, DetectorParams(centroider=name))
     assert len(b) == 1 and not b.has(BlobFlag.FIT_FAILED).any()
     tol = ACCURACY_PX[name] or bound(r)

@@ -80,15 +80,23 @@ def test_another_seed_gives_other_pixels(rendered, tmp_path):
     assert a["markers.csv"] == b["markers.csv"]  # the truth does not depend on the noise
 
 
-def test_a_non_empty_folder_is_refused_unless_overwrite(rendered, tmp_path):
+def test_a_non_empty_folder_is_refused_unless_overwrite_and_never_a_users_own(rendered, tmp_path, monkeypatch):
     out = tmp_path / "busy"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
     with pytest.raises(ImageSetError, match="is not empty; use --overwrite"):
         render_image_set(small(), out, progress=False)
+    with pytest.raises(ImageSetError, match="was not made by tracksynth; refusing to replace it"):
+        render_image_set(small(), out, overwrite=True, progress=False)
     assert (out / "keep.txt").read_text() == "mine"
-    render_image_set(small(frames=1), out, overwrite=True, progress=False)
-    assert not (out / "keep.txt").exists() and (out / "manifest.json").exists()
+    made = tmp_path / "made"
+    render_image_set(small(frames=1), made, progress=False)
+    (made / "extra.txt").write_text("left by a user inside an output")
+    render_image_set(small(frames=1), made, overwrite=True, progress=False)
+    assert not (made / "extra.txt").exists() and (made / "manifest.json").exists()
+    monkeypatch.chdir(made)
+    with pytest.raises(ImageSetError, match="it is the working folder or holds it"):
+        render_image_set(small(frames=1), made, overwrite=True, progress=False)
 
 
 def test_a_failed_render_leaves_the_old_set_whole(rendered, tmp_path, monkeypatch):
@@ -199,7 +207,8 @@ def test_a_killed_worker_fails_the_render_cleanly(tmp_path):
     deadline = time.time() + 60
     while time.time() < deadline and not (tmp_path / f".{out.name}.staging-{me.pid}" / "cam0" / "000010.png").exists():
         time.sleep(0.05)
-    workers = [c for c in me.children(recursive=True) if "python" in c.name().lower()]
+    workers = [c for c in me.children(recursive=True)
+               if "python" in c.name().lower() and "resource_tracker" not in " ".join(c.cmdline())]
     assert workers, "no worker processes seen"
     workers[-1].send_signal(signal.SIGKILL)
     th.join(120)

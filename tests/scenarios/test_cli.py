@@ -63,6 +63,10 @@ def test_render_default_scenario_few_frames(tmp_path):
                       b"pose = { rotvec_rad = [1e300, 0, 0] }\n", "rotvec_rad must be within [-1000, 1000] rad"),
     ("scenario.toml", b"[[tools]]\nname = \"a b\"\nmarkers_mm = [[0, 0, 0], [50, 0, 0], [0, 40, 0]]\n",
      "tools[0].name must be 1-64 letters, digits or _.+-"),
+    ("scenario.toml", b"[[tools]]\nbuiltin = \"tool1\"\n[tools.motion]\nkind = \"linear\"\n"
+                      b"angular_velocity_rad_s = [1e300, 0, 0]\n", "angular_velocity_rad_s must be within [-1000, 1000]"),
+    ("scenario.toml", b"[[tools]]\nbuiltin = \"tool1\"\n[tools.motion]\nkind = \"pivot\"\n"
+                      b"rotvec_rad = [1e300, 0, 0]\n", "rotvec_rad must be within [-1000, 1000]"),
 ])
 def test_hostile_scenarios_are_one_line_errors(tmp_path, name, content, message):
     f = tmp_path / name
