@@ -20,6 +20,14 @@ def _rc_to_uv(rc: np.ndarray) -> np.ndarray:
     return np.asarray(rc, dtype=float)[..., ::-1]
 
 
+def _weights(patch: np.ndarray, dark_dn: float, mask: np.ndarray | None) -> np.ndarray | None:
+    """The patch above the dark level, zero outside ``mask``; None if nothing is left to weigh."""
+    w = np.asarray(patch, dtype=float) - float(dark_dn)
+    if mask is not None:
+        w = np.where(mask, w, 0.0)
+    return w if w.sum() > 0 else None
+
+
 def weighted_centroid(patch: np.ndarray, dark_dn: float, mask: np.ndarray | None = None) -> tuple[float, float]:
     """Intensity-weighted centroid with the dark level subtracted.
 
@@ -36,12 +44,10 @@ def weighted_centroid(patch: np.ndarray, dark_dn: float, mask: np.ndarray | None
     -------
     (u, v) in patch pixels; NaN if the weights sum to zero or less.
     """
-    w = np.asarray(patch, dtype=float) - float(dark_dn)
-    if mask is not None:
-        w = np.where(mask, w, 0.0)
-    s = w.sum()
-    if not s > 0:
+    w = _weights(patch, dark_dn, mask)
+    if w is None:
         return float("nan"), float("nan")
+    s = w.sum()
     vv, uu = np.indices(w.shape)
     return float((w * uu).sum() / s), float((w * vv).sum() / s)
 
@@ -169,12 +175,10 @@ def silhouette_centroid(patch: np.ndarray, dark_dn: float, mask: np.ndarray | No
     """
     from scipy.optimize import least_squares
 
-    w = np.asarray(patch, dtype=float) - float(dark_dn)
-    if mask is not None:
-        w = np.where(mask, w, 0.0)
-    s = w.sum()
-    if not s > 0:
+    w = _weights(patch, dark_dn, mask)
+    if w is None:
         return float("nan"), float("nan")
+    s = w.sum()
     out = []
     for sums in (w.sum(axis=0), w.sum(axis=1)):  # over rows: u marginal; over columns: v marginal
         j = np.arange(sums.size, dtype=float)
