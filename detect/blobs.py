@@ -113,6 +113,11 @@ class Blobs:
         """(N, 2) centroids ``(u, v)`` in pixels."""
         return np.stack([self.u_px, self.v_px], axis=-1)
 
+    @property
+    def uv_px(self) -> np.ndarray:
+        """(N, 2) centroids ``(u, v)`` in pixels (the same as :attr:`uv`)."""
+        return self.uv
+
     def has(self, flag: BlobFlag) -> np.ndarray:
         """(N,) bool: which blobs carry ``flag``."""
         return (self.flags & np.uint16(flag)) != 0

@@ -33,7 +33,8 @@ from .sphere import correct_sphere_bias
 _DEFAULT = DetectorParams()
 
 
-def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, camera: Camera | None = None) -> Blobs:
+def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, camera: Camera | None = None,
+                 **changes) -> Blobs:
     """Find marker blobs in a grayscale image and measure their sub-pixel centroids.
 
     Parameters
@@ -46,11 +47,13 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
         The camera that took the image. With it the ``MERGED`` test allows for the elongation a
         sphere shows away from the principal point, and ``params.bias_correction`` can be applied
         (it requires the camera).
+    **changes
+        DetectorParams fields to change from ``params``, e.g. ``centroider="silhouette"``.
 
     Returns
     -------
     Blobs
-        One row per accepted blob, in label order (top to bottom, then left to right, of each
+        ``.uv_px`` the (N, 2) centroids. One row per accepted blob, in label order (top to bottom, then left to right, of each
         blob's first pixel within the packed boxes). A black, saturated or empty image gives
         zero blobs.
 
@@ -71,10 +74,14 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
     >>> b = detect_blobs(img)
     >>> len(b), round(float(b.u_px[0]), 1), round(float(b.v_px[0]), 1)
     (1, 30.3, 20.7)
+    >>> detect_blobs(img, centroider="ellipse").uv_px.round(1).tolist()
+    [[30.3, 20.7]]
     """
     p = _DEFAULT if params is None else params
     if not isinstance(p, DetectorParams):
         raise DetectError(f"params must be a DetectorParams, got {type(p).__name__}")
+    if changes:
+        p = p.replace(**changes)
     img = as_image(image)
     if p.bias_correction and camera is None:
         raise DetectError("bias_correction needs the camera (pass camera=...)")
@@ -187,3 +194,4 @@ def _centroids(p: DetectorParams, img: np.ndarray, mosaic, comp: Components, sel
         else:
             flags[k] |= np.uint16(BlobFlag.FIT_FAILED)
     return u, v, flags
+

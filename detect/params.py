@@ -117,7 +117,10 @@ class DetectorParams:
         v.boolean("bias_correction", self.bias_correction)
 
     def replace(self, **changes) -> "DetectorParams":
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again); an unknown field is a DetectError."""
+        unknown = sorted(set(changes) - set(self.field_names()))
+        if unknown:
+            raise DetectError(f"{unknown[0]} is not a detector parameter (parameters: {', '.join(self.field_names())})")
         return replace(self, **changes)
 
     @classmethod

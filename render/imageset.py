@@ -4,7 +4,7 @@
 DIR/scenario.toml      the resolved scenario (``tracksynth render DIR/scenario.toml`` reproduces DIR)
 DIR/calibration.yaml   cv2.FileStorage: image_width, image_height, K1, D1, K2, D2, R, T (mm)
 DIR/frames.csv         frame, camera, image, t_trigger_s, t_exposure_start_s, exposure_s
-DIR/markers.csv        frame, camera, tool, marker, x_mm, y_mm, z_mm, radius_mm, u_px, v_px, visible
+DIR/markers.csv        frame, camera, tool, marker, x_mm, y_mm, z_mm, radius_mm, u_px, v_px, visible, t_capture_s
 DIR/poses.csv          frame, camera, tool, qw, qx, qy, qz, tx_mm, ty_mm, tz_mm
 DIR/cam0/000000.png    camera 1 (the reference; ``camera`` = 0 in the CSVs); cam1/ is camera 2
 DIR/manifest.json      sha256 of every file, package versions, seed
@@ -12,12 +12,16 @@ DIR/manifest.json      sha256 of every file, package versions, seed
 
 Writing goes to a hidden sibling folder that replaces ``DIR`` only once everything, the manifest
 last, is on disk; every file is itself written under a temporary name, checked for its length and
-renamed. An interrupted or failed render (full disk, read-only folder) therefore leaves ``DIR``
-as it was, and a manifest never lists a truncated file.
+renamed; one process at a time may write ``DIR`` (see :mod:`.output`). An interrupted or failed
+render (full disk, read-only folder, a kill) therefore leaves ``DIR`` as it was, and a manifest
+never lists a truncated file.
 
 Reading accepts any folder with ``calibration.yaml`` and grayscale images in ``cam0/`` and
-``cam1/`` (paired by sorted file name when there is no ``frames.csv``), so a user's own images
-go through ``detect`` and ``track`` the same way.
+``cam1/``, so a user's own images go through ``detect`` and ``track`` the same way. Without
+``frames.csv`` the two cameras' images are paired by name, never by position: by the frame number
+in the file name when every name has one (``left_0004.png`` with ``right_0004.png``), else by equal
+names, numbered in natural order (``shot_2`` before ``shot_10``); an image that only one camera has
+is a frame the other camera misses (see :attr:`ImageSet.pairing`).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import hashlib
 import io
 import json
 import os
-import shutil
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,38 +40,19 @@ import numpy as np
 
 from tracksynth.scene import Camera, Pose, Scenario, StereoRig, TracksynthError
 
+# the output machinery (locks, staging, atomic files) lives in .output; its names are public here too
+from .output import (OUTPUT_MARK, ImageSetError, OutputBusyError, OutputConflictError, OutputFiles,  # noqa: F401
+                     OutputLock, StagedOutput, prepare_output, remove_stale_staging, write_bytes_atomic)
+
 FORMAT = "tracksynth-imageset/1"
 FRAMES_COLUMNS = ("frame", "camera", "image", "t_trigger_s", "t_exposure_start_s", "exposure_s")
-MARKERS_COLUMNS = ("frame", "camera", "tool", "marker", "x_mm", "y_mm", "z_mm", "radius_mm", "u_px", "v_px", "visible")
+MARKERS_COLUMNS = ("frame", "camera", "tool", "marker", "x_mm", "y_mm", "z_mm", "radius_mm", "u_px", "v_px", "visible",
+                   "t_capture_s")
+#: columns a reader does not require: sets written before they existed lack them
+#: (``t_capture_s``, the instant each marker is seen: a rolling shutter sees markers at their rows' times)
+OPTIONAL_COLUMNS = ("t_capture_s",)
 POSES_COLUMNS = ("frame", "camera", "tool", "qw", "qx", "qy", "qz", "tx_mm", "ty_mm", "tz_mm")
 IMAGE_SUFFIXES = (".png", ".pgm", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
-
-
-class ImageSetError(TracksynthError):
-    """An image set (or a folder given as one) cannot be read or written as asked."""
-
-
-# --- atomic writes ----------------------------------------------------------------------------
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` under a temporary name, check its length, then rename.
-
-    Errors of the disk (full, read-only) surface as OSError naming the file; nothing partial is
-    left under the final name.
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            size = os.fstat(f.fileno()).st_size
-        if size != len(data):
-            raise OSError(28, f"short write ({size} of {len(data)} bytes)", str(path))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _csv_bytes(columns, rows) -> bytes:
@@ -175,8 +160,21 @@ def read_calibration(path) -> StereoRig:
                                 f"(coefficients 6-{d.size}); tracksynth's camera model is k1, k2, p1, p2, k3")
         return np.concatenate([d, np.zeros(5)])[:5]
 
+    def camera_matrix(name):
+        """OpenCV's camera model has fx, fy, cx, cy and nothing else: no skew, a bottom row of
+        (0, 0, 1). Anything else would be read in part and silently dropped, so it is refused."""
+        K = mat(name, (3, 3))
+        scale = max(abs(K[0, 0]), abs(K[1, 1]), 1.0)
+        for (i, j), want, what in (((0, 1), 0.0, "skew"), ((1, 0), 0.0, None), ((2, 0), 0.0, None),
+                                   ((2, 1), 0.0, None), ((2, 2), 1.0, None)):
+            tol = 1e-9 * (scale if want == 0.0 else 1.0)  # rounding of a written float, no more
+            if abs(K[i, j] - want) > tol:
+                raise ImageSetError(f"{path}: {name}[{i}][{j}]{f' ({what})' if what else ''} must be {want:g}, "
+                                    f"got {K[i, j]:g}: OpenCV's camera model is [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
+        return K
+
     w, h = integer("image_width"), integer("image_height")
-    K1, D1, K2, D2 = mat("K1", (3, 3)), distortion("D1"), mat("K2", (3, 3)), distortion("D2")
+    K1, D1, K2, D2 = camera_matrix("K1"), distortion("D1"), camera_matrix("K2"), distortion("D2")
     R, T = mat("R", (3, 3)), mat("T", (3,))
     fs.release()
     if abs(np.linalg.det(R) - 1.0) > 1e-6 or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
@@ -213,75 +211,6 @@ def package_versions() -> dict:
         except metadata.PackageNotFoundError:
             pass
     return out
-
-
-#: written into every output folder tracksynth makes: ``--overwrite`` replaces only such folders
-OUTPUT_MARK = ".tracksynth-output"
-
-
-def prepare_output(out_dir, overwrite: bool) -> Path:
-    """Check that ``out_dir`` may be written, before anything is rendered; returns it resolved.
-
-    A non-empty folder is refused; with ``overwrite`` it is replaced only if tracksynth made it
-    (it holds ``OUTPUT_MARK``) and it is neither the working folder nor one above it, so that a
-    mistyped ``--out`` never deletes a user's data.
-    """
-    out = Path(out_dir).resolve()
-    if out.exists() and not out.is_dir():
-        raise ImageSetError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not overwrite:
-            raise ImageSetError(f"output folder {out} is not empty; use --overwrite to replace it")
-        if not (out / OUTPUT_MARK).is_file():
-            raise ImageSetError(f"output folder {out} is not empty and was not made by tracksynth; "
-                                f"refusing to replace it, even with --overwrite")
-        cwd = Path.cwd().resolve()
-        if out == cwd or out in cwd.parents:
-            raise ImageSetError(f"refusing to replace {out}: it is the working folder or holds it")
-    parent = out.parent
-    if not parent.exists():
-        try:
-            parent.mkdir(parents=True)
-        except OSError as exc:
-            raise ImageSetError(f"cannot create {parent}: {exc.strerror}") from None
-    if not os.access(parent, os.W_OK):
-        raise ImageSetError(f"cannot write in {parent}: permission denied")
-    return out
-
-
-class StagedOutput:
-    """A hidden sibling folder to write an output into; ``commit`` moves it into place (an old
-    output is moved aside first and removed only once the new one is there), ``abort`` removes
-    it. Used as a context manager it aborts on any exception."""
-
-    def __init__(self, out_dir, overwrite: bool = False):
-        self.out = prepare_output(out_dir, overwrite)
-        self.stage = self.out.with_name(f".{self.out.name}.staging-{os.getpid()}")
-        if self.stage.exists():
-            shutil.rmtree(self.stage)
-        self.stage.mkdir()
-        (self.stage / OUTPUT_MARK).write_text("made by tracksynth; `--overwrite` may replace this folder\n")
-
-    def commit(self) -> Path:
-        old = None
-        if self.out.exists():
-            old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
-            os.replace(self.out, old)
-        os.replace(self.stage, self.out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return self.out
-
-    def abort(self):
-        shutil.rmtree(self.stage, ignore_errors=True)
-
-    def __enter__(self) -> "StagedOutput":
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is not None:
-            self.abort()
-        return False
 
 
 class ImageSetWriter:
@@ -404,6 +333,10 @@ class ImageSet:
     """A folder of stereo frames with its calibration (and, for tracksynth's own sets, the
     scenario and ground truth)."""
 
+    #: how the two cameras' images were paired: "frames.csv", "frame number in the file name",
+    #: or "file name" (see the module docstring)
+    pairing: str = "given"
+
     def __init__(self, root: Path, rig: StereoRig, entries: list[FrameEntry]):
         self.root, self.rig, self.entries = root, rig, entries
         self._index = {(e.frame, e.camera): e for e in entries}
@@ -439,15 +372,12 @@ class ImageSet:
                                     f"is listed twice for one camera")
             entries = [FrameEntry(int(f), int(c), root / str(im), float(a), float(b), float(e))
                        for f, c, im, a, b, e in zip(*(cols[k] for k in FRAMES_COLUMNS))]
+            pairing = "frames.csv"
         else:
-            entries = []
-            for cam in (0, 1):
-                files = sorted(p for p in (root / f"cam{cam}").glob("*") if p.suffix.lower() in IMAGE_SUFFIXES) \
-                    if (root / f"cam{cam}").is_dir() else []
-                entries += [FrameEntry(i, cam, p) for i, p in enumerate(files)]
-            if not entries:
-                raise ImageSetError(f"{root}: no frames.csv and no images in cam0/ or cam1/")
-        return cls(root, rig, sorted(entries, key=lambda e: (e.frame, e.camera)))
+            entries, pairing = pair_by_name(root)
+        iset = cls(root, rig, sorted(entries, key=lambda e: (e.frame, e.camera)))
+        iset.pairing = pairing
+        return iset
 
     @property
     def frames(self) -> list[int]:
@@ -470,13 +400,64 @@ class ImageSet:
         path = self.root / f"{name}.csv"
         if not path.is_file():
             raise ImageSetError(f"{path}: not found (is {self.root} a tracksynth image set?)")
-        cols = read_csv(path, required=columns, numeric=tuple(c for c in columns if c != "tool"))
+        cols = read_csv(path, required=tuple(c for c in columns if c not in OPTIONAL_COLUMNS),
+                        numeric=tuple(c for c in columns if c != "tool"))
         for c in ("frame", "camera") + (("marker", "visible") if name == "markers" else ()):
             if len(cols[c]) and cols[c].dtype.kind != "i":
                 raise ImageSetError(f"{path}: {c} must hold integers")
         if len(cols["camera"]) and not np.all(np.isin(cols["camera"], (0, 1))):
             raise ImageSetError(f"{path}: camera must be 0 or 1")
         return cols
+
+
+_DIGITS = re.compile(r"(\d+)")
+
+
+def natural_key(name: str) -> tuple:
+    """Sort key that orders the numbers in a name by value: ``shot_2`` before ``shot_10``."""
+    return tuple((0, int(t), t) if t.isdigit() else (1, 0, t) for t in _DIGITS.split(name) if t)
+
+
+def pair_by_name(root: Path) -> tuple[list[FrameEntry], str]:
+    """Entries of ``root/cam0`` and ``root/cam1`` paired by name (no ``frames.csv``).
+
+    When every image name (both cameras) holds a number and no camera has one number twice, the
+    last number in the name is the frame (``000004.png`` is frame 4, with ``cam1/000004.png``);
+    otherwise images with the same name (suffix aside) are one frame, and frames are numbered
+    0, 1, ... in natural order of the names. A frame that only one camera has gets one entry.
+    """
+    stems = {}
+    for cam in (0, 1):
+        folder = root / f"cam{cam}"
+        files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()) \
+            if folder.is_dir() else []
+        by_stem = {}
+        for p in files:
+            if p.stem in by_stem:
+                raise ImageSetError(f"{folder}: {by_stem[p.stem].name} and {p.name} are two images of one name; "
+                                    f"keep one, or list the frames in frames.csv")
+            by_stem[p.stem] = p
+        stems[cam] = by_stem
+    if not stems[0] and not stems[1]:
+        raise ImageSetError(f"{root}: no frames.csv and no images in cam0/ or cam1/")
+
+    def number(stem):
+        found = _DIGITS.findall(stem)
+        return int(found[-1]) if found else None
+
+    numbers = {cam: {s: number(s) for s in stems[cam]} for cam in (0, 1)}
+    numbered = all(n is not None for cam in (0, 1) for n in numbers[cam].values()) and all(
+        len(set(numbers[cam].values())) == len(numbers[cam]) for cam in (0, 1))
+    if numbered:
+        key = {cam: numbers[cam] for cam in (0, 1)}
+        pairing = "frame number in the file name"
+    else:
+        order = sorted(set(stems[0]) | set(stems[1]), key=natural_key)
+        index = {s: i for i, s in enumerate(order)}
+        key = {cam: {s: index[s] for s in stems[cam]} for cam in (0, 1)}
+        pairing = "file name"
+    entries = [FrameEntry(key[cam][s], cam, p) for cam in (0, 1) for s, p in stems[cam].items()]
+    return entries, pairing
 
 
 def load_image(path: Path, width: int, height: int) -> np.ndarray:
@@ -498,3 +479,25 @@ def load_image(path: Path, width: int, height: int) -> np.ndarray:
     if im.shape != (height, width):
         raise ImageSetError(f"{path}: image is {im.shape[1]}x{im.shape[0]}, calibration.yaml says {width}x{height}")
     return im
+
+
+def read_image_set(path) -> ImageSet:
+    """Open an image set, or any folder with ``calibration.yaml`` and grayscale images in
+    ``cam0/`` and ``cam1/``.
+
+    Returns
+    -------
+    ImageSet
+        ``.frames``, ``.image(frame, camera)``, ``.rig``, ``.scenario`` (None for a plain folder)
+        and ``.ground_truth("markers" | "poses")``.
+
+    Examples
+    --------
+    >>> import tempfile, tracksynth as ts
+    >>> s = ts.load_scenario("default", frames=1)
+    >>> d = ts.write_image_set(ts.render_frames(s), s, tempfile.mkdtemp() + "/set")
+    >>> iset = ts.read_image_set(d)
+    >>> iset.frames, iset.image(0, 1).shape, iset.scenario.tools[0].tool.name
+    ([0], (1024, 1280), 'tool1')
+    """
+    return ImageSet.open(path)

@@ -38,15 +38,14 @@ def _init(scenario: Scenario, backend: str | None):
     _worker["renderer"] = Renderer(backend)
 
 
-def _render_pair(frame: int):
-    from .frames import render_camera_frame
+def _render_pair(frame: int, encode: bool = True):
+    from .stream import render_stereo_frame
 
-    out = []
-    for camera in (0, 1):
-        cf = render_camera_frame(_worker["renderer"], _worker["scenario"], frame, camera)
-        cf.png = encode_png(cf.image)
-        cf.image = None  # only the encoded image travels back
-        out.append(cf)
+    out = list(render_stereo_frame(_worker["renderer"], _worker["scenario"], frame).cameras)
+    if encode:
+        for cf in out:
+            cf.png = encode_png(cf.image)
+            cf.image = None  # only the encoded image travels back
     return out
 
 

@@ -30,9 +30,16 @@ def _cmd_render(args) -> str:
 
 
 def _cmd_list(args) -> str:
-    lines = []
-    for name in registry.BUILTIN:
-        lines.append(f"{name:14s} {registry.load(name).SUMMARY}")
+    from tracksynth.scene import BUILTIN_SCENARIOS, builtin_names
+
+    lines = ["scenarios (tracksynth render NAME --out DIR; base = \"NAME\" in a scenario file):"]
+    lines += [f"  {name:18s} {BUILTIN_SCENARIOS[name][0]}" for name in builtin_names()]
+    lines += ["runs (tracksynth run NAME --out DIR):"]
+    lines += [f"  {name:18s} {registry.load(name).SUMMARY}" for name in registry.BUILTIN]
+    experiments = registry.experiments()
+    if experiments:
+        lines += ["experiments (tracksynth sweep NAME --out DIR [--quick]):"]
+        lines += [f"  {name:18s} {summary}" for name, summary in experiments.items()]
     return "\n".join(lines)
 
 
@@ -44,13 +51,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tracksynth",
                                 description="Synthetic optical-tracking camera frames, measured end to end from pixels.",
                                 epilog=EPILOG_MAIN, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from tracksynth import __version__
+
+    p.add_argument("--version", action="version", version=f"tracksynth {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     r = sub.add_parser("render", help="render an image set from a scenario",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="example:\n  tracksynth render --out out/default --frames 10\n"
+                              "  tracksynth render default --out out/default\n"
                               "  tracksynth render out/default/scenario.toml --out out/again  # reproduces it")
-    r.add_argument("scenario", nargs="?", help="scenario TOML (default: the built-in default scenario)")
+    r.add_argument("scenario", nargs="?",
+                   help="a built-in scenario (tracksynth list) or a scenario TOML (default: default)")
     r.add_argument("--out", required=True, help="output folder (must be empty or absent unless --overwrite)")
     r.add_argument("--frames", type=int, help="number of frames (overrides the scenario)")
     r.add_argument("--seed", type=int, help="random seed (overrides the scenario)")
@@ -61,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render processes (default: 1 below 200 frames, else one per core; the result is the same)")
     r.set_defaults(func=_cmd_render)
 
-    lst = sub.add_parser("list", help="list the built-in scenarios", epilog="example:\n  tracksynth list",
+    lst = sub.add_parser("list", help="list the built-in scenarios, runs and experiments", epilog="example:\n  tracksynth list",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     lst.set_defaults(func=_cmd_list)
 

@@ -63,6 +63,13 @@ class Evaluation:
     reference: str | None
     rows: list = field(default_factory=list)
 
+    @property
+    def table(self):
+        """The rows as a pandas DataFrame with the columns of evaluation.csv."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows, columns=list(COLUMNS))
+
     def column(self, name: str, tool: str | None = None) -> np.ndarray:
         i = COLUMNS.index(name)
         return np.array([r[i] for r in self.rows if tool is None or r[1] == tool])
@@ -138,14 +145,98 @@ def read_tracks(path: Path) -> dict:
     return read_csv(path, required=need, numeric=tuple(c for c in need if c != "tool"))
 
 
-def evaluate(image_set, tracks: dict, tools: dict, truth: str = "midpoint", reference: str | None = None) -> Evaluation:
-    """Compare ``tracks`` (columns of tracks.csv) with the truth of ``image_set``.
+class _InMemory:
+    """Rendered StereoFrames seen as an image set without images (what truth_poses reads)."""
 
-    ``tools`` maps tool names to MarkerTools (markers and tip in the tool frame).
+    def __init__(self, frames, scenario):
+        from tracksynth.render.imageset import FrameEntry
+
+        self.scenario = scenario
+        self.entries = [FrameEntry(sf.frame, cf.camera, None, cf.timing.t_trigger_s, cf.timing.t_exposure_start_s,
+                                   cf.timing.exposure_s) for sf in frames for cf in sf.cameras]
+        self.frames = sorted({e.frame for e in self.entries})
+
+    def ground_truth(self, name):
+        raise EvaluationError("rendered frames without their scenario have no ground truth")
+
+
+def tracks_columns(frames, results) -> dict[str, np.ndarray]:
+    """The columns of tracks.csv from TrackResults (one per frame number in ``frames``)."""
+    from tracksynth.scenarios.track_cmd import COLUMNS as TRACK_COLUMNS
+
+    rows = []
+    for f, res in zip(frames, results):
+        for name, p in res.tools.items():
+            rows.append((f, name, *p.quat_wxyz, *p.t_mm, *p.tip_mm, p.fre_mm, p.n_markers, int(p.status)))
+    cols = {}
+    for k, c in enumerate(TRACK_COLUMNS):
+        v = [r[k] for r in rows]
+        cols[c] = np.array(v, dtype=str if c == "tool" else int if c in ("frame", "n_markers", "status") else float)
+    return cols
+
+
+def evaluate(source, tracks, tools: dict | None = None, truth: str = "midpoint",
+             reference: str | None = None, *, scenario=None) -> Evaluation:
+    """Tracked poses and tips against the truth.
+
+    Parameters
+    ----------
+    source : ImageSet, path, or sequence of StereoFrame
+        Where the truth comes from: an image set (its scenario's motion, else its poses.csv),
+        or frames rendered in memory by :func:`tracksynth.render` (with ``scenario``).
+    tracks : dict of columns (tracks.csv), path of a tracks.csv, or sequence of TrackResult
+        TrackResults go one per frame of ``source``, in its order.
+    tools : dict, optional
+        Tool name -> MarkerTool (markers and tip in the tool frame); default: the scenario's.
+    truth : {"camera1", "camera2", "midpoint"}
+        The instant that is the truth when the two cameras are not simultaneous.
+    reference : str, optional
+        A reference tool (CRF): the tip is then also evaluated in its frame.
+    scenario : Scenario, optional
+        The scenario of in-memory frames.
+
+    Returns
+    -------
+    Evaluation
+        ``.rows`` in :data:`COLUMNS` order, ``.table`` as a pandas DataFrame, ``.summary()``.
+
+    Examples
+    --------
+    >>> import tracksynth as ts
+    >>> s = ts.load_scenario("default", frames=3, noise=False)
+    >>> frames = list(ts.render_frames(s))
+    >>> tracker = ts.Tracker(s.rig, s.tools)
+    >>> results = [tracker.track(ts.detect_blobs(f.images[0]), ts.detect_blobs(f.images[1])) for f in frames]
+    >>> ev = ts.evaluate(frames, results, scenario=s, truth="camera1")
+    >>> ev.table[["frame", "tool", "found"]].values.tolist()
+    [[0, 'tool1', 1], [1, 'tool1', 1], [2, 'tool1', 1]]
     """
+    from pathlib import Path as _Path
+
+    if isinstance(source, (str, _Path)):
+        from tracksynth.render.imageset import ImageSet
+
+        source = ImageSet.open(source)
+    elif not hasattr(source, "entries"):
+        frames = list(source)
+        if scenario is None:
+            raise EvaluationError("evaluating rendered frames needs their scenario (scenario=...)")
+        source = _InMemory(frames, scenario)
+    if isinstance(tracks, (str, _Path)):
+        tracks = read_tracks(_Path(tracks))
+    elif not isinstance(tracks, dict):
+        results = list(tracks)
+        if len(results) != len(source.frames):
+            raise EvaluationError(f"{len(results)} track results for {len(source.frames)} frames")
+        tracks = tracks_columns(source.frames, results)
+    if tools is None:
+        sc = source.scenario
+        if sc is None:
+            raise EvaluationError("no tool definitions: pass tools=... (the source has no scenario)")
+        tools = {ti.tool.name: ti.tool for ti in sc.tools}
     if reference is not None and reference not in tools:
         raise EvaluationError(f"reference tool {reference!r} is not among the tools ({', '.join(tools)})")
-    t_truth, truth_T = truth_poses(image_set, truth)
+    t_truth, truth_T = truth_poses(source, truth)
     sym = {name: symmetry_transforms(tool) for name, tool in tools.items()}
     ev = Evaluation(truth, reference)
     n = len(tracks["frame"])

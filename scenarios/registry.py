@@ -25,3 +25,12 @@ BUILTIN: dict[str, str] = {
 
 def load(name: str):
     return importlib.import_module(BUILTIN[name])
+
+
+def experiments() -> dict[str, str]:
+    """Built-in sweep experiments: name -> one line (``tracksynth list``)."""
+    try:
+        from .experiments import EXPERIMENTS
+    except ImportError:
+        return {}
+    return {name: e.summary for name, e in EXPERIMENTS.items()}

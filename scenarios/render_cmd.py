@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from tracksynth.scene import Scenario, default_scenario
+from tracksynth.scene import Scenario, load_scenario
 
 
 def scenario_from_args(args) -> Scenario:
-    scenario = Scenario.load(args.scenario) if args.scenario else default_scenario()
+    """The scenario a command names: a built-in name or a TOML file (default: ``default``),
+    with ``--frames``, ``--seed`` and ``--no-noise`` laid over it."""
+    scenario = load_scenario(args.scenario or "default")
     changes = {}
     if args.frames is not None:
         changes["frames"] = args.frames

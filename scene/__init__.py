@@ -10,6 +10,7 @@ from .motion import MOTIONS, Keyframes, Linear, Pivot, Static
 from .pose import Pose, apply, quat_wxyz
 from .rig import RIG_PRESETS, StereoRig, preset
 from .scenario import PROFILES, RenderSettings, Scenario, StereoTiming, Stray, ToolInstance, default_scenario
+from .resolve import BUILTIN_SCENARIOS, apply_overrides, builtin_names, builtin_scenario, load_scenario
 from .sensor import Sensor
 from .timing import ExposureTiming
 from .tools import BUILTIN_TOOLS, MarkerTool, ToolBody, builtin_tool
@@ -19,4 +20,5 @@ __all__ = [
     "MarkerTool", "ToolBody", "BUILTIN_TOOLS", "builtin_tool", "Pose", "apply", "quat_wxyz",
     "Static", "Linear", "Pivot", "Keyframes", "MOTIONS", "RenderSettings", "StereoTiming",
     "ToolInstance", "Stray", "Scenario", "default_scenario", "PROFILES",
+    "load_scenario", "apply_overrides", "builtin_scenario", "builtin_names", "BUILTIN_SCENARIOS",
 ]

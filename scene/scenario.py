@@ -149,21 +149,21 @@ class Scenario:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(f"not valid TOML: {exc}") from None
-        return cls.from_dict(data)
+        from .resolve import resolve_plain
+
+        return cls.from_dict(resolve_plain(data, None))
 
     @classmethod
     def load(cls, path) -> "Scenario":
+        """Read a scenario file; a ``base`` it names is laid under it (:mod:`.resolve`)."""
         from pathlib import Path
 
+        from .resolve import read_plain
+
         p = Path(path)
+        plain = read_plain(p)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ScenarioError(f"cannot read scenario {p}: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-        try:
-            return cls.from_toml(text)
+            return cls.from_dict(plain)
         except ScenarioError as exc:
             raise ScenarioError(f"{p}: {exc}") from None
 

@@ -58,6 +58,9 @@ class TrackerSettings:
         A registration with a larger fiducial registration error is flagged ``REGISTRATION``.
     reference : str or None
         Name of the reference tool (CRF); poses and tips are then also given relative to it.
+    use_flagged : bool
+        When detections come as :class:`~tracksynth.detect.Blobs`, also use blobs flagged
+        ``BORDER`` or ``MERGED`` (left out by default: their centroids are biased).
     """
 
     threshold_px: float = 2.0
@@ -68,6 +71,7 @@ class TrackerSettings:
     weighted: bool = False
     max_fre_mm: float = 1.0
     reference: str | None = None
+    use_flagged: bool = False
 
     def __post_init__(self):
         for name in ("threshold_px", "max_fre_mm"):
@@ -182,9 +186,12 @@ class Tracker:
     Parameters
     ----------
     rig : StereoRig
-    catalog : ToolCatalog
-        The tools, with the identification tolerance and the fewest markers for a pose.
+    catalog : ToolCatalog, or a sequence of MarkerTool or ToolInstance (a scenario's ``tools``)
+        The tools, with the identification tolerance and the fewest markers for a pose (a
+        sequence gets a ToolCatalog with its defaults).
     settings : TrackerSettings, optional
+    **changes
+        TrackerSettings fields to change (``Tracker(rig, tools, weighted=True, ...)``).
 
     Notes
     -----
@@ -207,10 +214,24 @@ class Tracker:
     4
     """
 
-    def __init__(self, rig: StereoRig, catalog: ToolCatalog, settings: TrackerSettings | None = None):
+    def __init__(self, rig: StereoRig, catalog, settings: TrackerSettings | None = None, **changes):
+        import dataclasses
+
         self.settings = settings or TrackerSettings()
+        if changes:
+            unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(TrackerSettings)})
+            if unknown:
+                raise TrackError(f"{unknown[0]} is not a tracker setting "
+                                 f"(settings: {', '.join(f.name for f in dataclasses.fields(TrackerSettings))})")
+            self.settings = dataclasses.replace(self.settings, **changes)
         if not isinstance(catalog, ToolCatalog):
-            raise TrackError("catalog must be a ToolCatalog")
+            try:
+                tools = tuple(getattr(t, "tool", t) for t in catalog)
+            except TypeError:
+                raise TrackError(f"catalog must be a ToolCatalog or a sequence of tools, got {type(catalog).__name__}") from None
+            if not tools or not all(hasattr(t, "markers") for t in tools):
+                raise TrackError("catalog must be a ToolCatalog or a non-empty sequence of MarkerTool / ToolInstance")
+            catalog = ToolCatalog(tools)
         ref = self.settings.reference
         if ref is not None and ref not in catalog.names:
             raise TrackError(f"reference must be one of the tools {', '.join(map(repr, catalog.names))}, got {ref!r}")
@@ -228,9 +249,10 @@ class Tracker:
 
         Parameters
         ----------
-        uv1_px, uv2_px : (N1, 2), (N2, 2) array
+        uv1_px, uv2_px : (N1, 2), (N2, 2) array, or Blobs
             Detected centroids of camera 1 and camera 2, px (distorted). Non-finite rows are
-            ignored.
+            ignored; of :class:`~tracksynth.detect.Blobs`, those flagged ``BORDER`` or
+            ``MERGED`` too unless ``settings.use_flagged``.
         previous : dict, optional
             ``{tool: (R, t)}``, the previous ``T_cam1_tool``, for continuity; by default what
             this tracker found last.
@@ -239,12 +261,24 @@ class Tracker:
         -------
         TrackResult
         """
+        uv1_px, uv2_px = self._uv(uv1_px), self._uv(uv2_px)
         frame = self._measure(uv1_px, uv2_px, self._previous if previous is None else previous)
         result = self._register([frame])[0]
         for name, p in result.tools.items():
             if p.found:
                 self._previous[name] = (p.R, p.t_mm)
         return result
+
+    def _uv(self, detections) -> np.ndarray:
+        """(N, 2) centroids of an array or of Blobs (flagged blobs left out unless asked)."""
+        if hasattr(detections, "flags") and hasattr(detections, "uv"):
+            uv = detections.uv
+            if not self.settings.use_flagged and len(uv):
+                from tracksynth.detect import BlobFlag
+
+                uv = uv[(np.asarray(detections.flags) & int(BlobFlag.BORDER | BlobFlag.MERGED)) == 0]
+            return uv
+        return detections
 
     def track_frames(self, frames) -> list[TrackResult]:
         """Track a sequence of frames, registering all of them in one batched call.
@@ -264,7 +298,7 @@ class Tracker:
         """
         measured = []
         for uv1, uv2 in frames:
-            f = self._measure(uv1, uv2, self._previous)
+            f = self._measure(self._uv(uv1), self._uv(uv2), self._previous)
             for name, m in f.ids.items():
                 if m.found:
                     pts = np.full((len(m.index), 3), np.nan)

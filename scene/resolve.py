@@ -1,0 +1,268 @@
+"""Scenarios by name or file, starting from a base, with dotted overrides.
+
+A scenario file either stands alone (every field it omits takes the model's own default, listed
+in ``docs/scenarios.md``: no tools, 1 ms exposures) or starts from a base::
+
+    base = "default"            # a built-in scenario, or a scenario file relative to this one
+    [timing.camera2]
+    trigger_offset_s = 0.002    # only what differs
+
+How a file is laid over its base (the same rules for dotted overrides):
+
+- tables merge key by key, to any depth;
+- ``[[tools]]``: an entry whose ``name`` (or, without a name, whose ``builtin``) is a tool of the
+  base is merged into that tool, and its ``motion`` into the tool's motion when the ``kind`` stays
+  the same (a new ``kind`` replaces the motion); other entries are added after the base's tools;
+  ``tools = []`` removes them all;
+- ``rig.preset`` replaces the base's whole rig; every other value, arrays included, replaces the
+  base's.
+
+A dotted override names one field: ``"timing.camera2.trigger_offset_s"``, tools by name
+(``"tools.tool1.motion.velocity_mm_s"``), strays by index (``"strays.0.radius_mm"``). A file with
+``base`` and nothing else is its base, field for field, and renders it byte for byte.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Callable
+
+from .validation import ScenarioError
+
+#: built-in scenarios: name -> (one line for ``tracksynth list``, factory)
+BUILTIN_SCENARIOS: dict[str, tuple[str, Callable]] = {}
+
+
+def builtin(name: str, summary: str):
+    """Register a factory ``() -> Scenario`` as a built-in scenario."""
+    def deco(fn):
+        BUILTIN_SCENARIOS[name] = (summary, fn)
+        return fn
+    return deco
+
+
+def _register_defaults():
+    from .scenario import default_scenario
+
+    if "default" not in BUILTIN_SCENARIOS:
+        BUILTIN_SCENARIOS["default"] = (
+            "tool 1 crossing the Vega-like volume at 0.6 m/s, camera 2 triggered 5 ms late (the demo)",
+            default_scenario)
+
+
+def builtin_names() -> list[str]:
+    _register_defaults()
+    return list(BUILTIN_SCENARIOS)
+
+
+def builtin_scenario(name: str):
+    """The built-in scenario ``name`` (a fresh, frozen object)."""
+    _register_defaults()
+    if name not in BUILTIN_SCENARIOS:
+        raise ScenarioError(f"no built-in scenario {name!r} (built-in: {', '.join(BUILTIN_SCENARIOS)})")
+    return BUILTIN_SCENARIOS[name][1]()
+
+
+def load_scenario(source="default", /, **overrides):
+    """A scenario from a built-in name, a TOML file, a ``Scenario`` or a plain dict, with dotted
+    overrides.
+
+    Parameters
+    ----------
+    source : str, path, Scenario or dict
+        A built-in name (``tracksynth list``), a path to a ``.toml`` file (which may name a
+        ``base``), a Scenario, or the plain-dict form of one.
+    **overrides
+        ``field=value`` with dotted field names; pass them as ``**{"a.b": v}``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Naming the field (or the override) and the cause.
+
+    Examples
+    --------
+    >>> from tracksynth.scene import load_scenario
+    >>> s = load_scenario("default", **{"timing.camera2.trigger_offset_s": 0.002, "frames": 5})
+    >>> s.frames, s.timing.camera2.trigger_offset_s, [t.tool.name for t in s.tools]
+    (5, 0.002, ['tool1'])
+    """
+    from .scenario import Scenario
+
+    if isinstance(source, Scenario):
+        plain = source.to_dict()
+    elif isinstance(source, dict):
+        plain = resolve_plain(source, None)
+    else:
+        text = str(source)
+        if isinstance(source, str) and "/" not in text and not text.endswith(".toml") and not Path(text).exists():
+            plain = builtin_scenario(text).to_dict()
+        else:
+            plain = read_plain(Path(text))
+    if overrides:
+        plain = apply_overrides(plain, overrides)
+    return Scenario.from_dict(plain)
+
+
+def read_plain(path: Path, _seen: tuple = ()) -> dict:
+    """The resolved plain form of a scenario file (its ``base`` laid under it)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return resolve_plain(data, path, _seen)
+    except ScenarioError as exc:
+        msg = str(exc)
+        raise ScenarioError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+
+
+def resolve_plain(data: dict, path: Path | None, _seen: tuple = ()) -> dict:
+    """Lay ``data`` over its ``base`` (if it names one); returns a new plain dict without ``base``."""
+    if "base" not in data:
+        return copy.deepcopy(data)
+    data = dict(data)
+    base = data.pop("base")
+    if not isinstance(base, str) or not base:
+        raise ScenarioError(f"base must be the name of a built-in scenario or a file path, got {base!r}")
+    here = path.parent if path is not None else Path.cwd()
+    candidate = (here / base)
+    if base in builtin_names() and not candidate.is_file():
+        base_plain = builtin_scenario(base).to_dict()
+    elif candidate.suffix == ".toml" or candidate.is_file():
+        resolved = candidate.resolve()
+        if resolved in _seen:
+            raise ScenarioError(f"base: {base} names itself through its bases")
+        if not candidate.is_file():
+            raise ScenarioError(f"base: no scenario file {candidate}")
+        base_plain = read_plain(candidate, _seen + ((path.resolve(),) if path else ()) + (resolved,))
+    else:
+        raise ScenarioError(f"base: {base!r} is neither a built-in scenario ({', '.join(builtin_names())}) "
+                            f"nor a file")
+    return merge(base_plain, data)
+
+
+def merge(base: dict, over: dict) -> dict:
+    """``over`` laid over ``base`` by the rules of the module docstring (new dict)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if key == "tools" and isinstance(value, list) and isinstance(out.get("tools"), list):
+            out["tools"] = _merge_tools(out["tools"], value)
+        elif key == "rig" and isinstance(value, dict) and "preset" in value:
+            out["rig"] = copy.deepcopy(value)
+        elif isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _tool_name(entry) -> str | None:
+    if not isinstance(entry, dict):
+        return None
+    if "name" in entry:
+        return entry["name"]
+    if "builtin" in entry:
+        from .tools import BUILTIN_TOOLS
+
+        return entry["builtin"] if entry["builtin"] in BUILTIN_TOOLS else None
+    return None
+
+
+def _merge_tools(base: list, over: list) -> list:
+    if not over:
+        return []
+    out = copy.deepcopy(base)
+    names = [_tool_name(t) for t in out]
+    for entry in over:
+        name = _tool_name(entry)
+        if name is not None and name in names:
+            i = names.index(name)
+            out[i] = _merge_tool(out[i], entry)
+        else:
+            out.append(copy.deepcopy(entry))
+            names.append(name)
+    return out
+
+
+def _merge_tool(base: dict, over: dict) -> dict:
+    over = dict(over)
+    motion = over.pop("motion", None)
+    if "builtin" in over:  # the base is resolved already: a builtin adds nothing but its fields
+        from .tools import builtin_tool
+        from .scenario import _to_plain
+
+        try:
+            fields = _to_plain(builtin_tool(over.pop("builtin")))
+        except ScenarioError:
+            raise
+        over = {**fields, **over}
+    out = merge(base, over)
+    if motion is not None:
+        if not isinstance(motion, dict):
+            out["motion"] = motion
+        elif "kind" in motion and motion.get("kind") != base.get("motion", {}).get("kind"):
+            out["motion"] = copy.deepcopy(motion)
+        else:
+            out["motion"] = merge(base.get("motion", {}), motion)
+    return out
+
+
+def apply_overrides(plain: dict, overrides: dict) -> dict:
+    """Set dotted fields of a plain scenario (new dict); ScenarioError names a bad path."""
+    out = copy.deepcopy(plain)
+    for dotted, value in overrides.items():
+        if not isinstance(dotted, str) or not dotted or any(not p for p in dotted.split(".")):
+            raise ScenarioError(f"override {dotted!r}: expected a dotted field name such as timing.camera2.exposure_s")
+        parts = dotted.split(".")
+        node = out
+        for k, part in enumerate(parts[:-1]):
+            node = _child(node, part, ".".join(parts[:k + 1]), dotted, create=True)
+        last = parts[-1]
+        if isinstance(node, list):
+            raise ScenarioError(f"override {dotted}: {'.'.join(parts[:-1])} is a list; name an element")
+        if not isinstance(node, dict):
+            raise ScenarioError(f"override {dotted}: {'.'.join(parts[:-1])} is a value, not a table")
+        if last == "kind" and isinstance(node, dict) and node.get("kind") != value:
+            node.clear()  # a new kind of motion starts from that kind's defaults
+        if isinstance(value, dict) and isinstance(node.get(last), dict) and last != "motion":
+            node[last] = merge(node[last], value)
+        else:
+            node[last] = copy.deepcopy(value)
+    return out
+
+
+def _child(node, part: str, where: str, dotted: str, create: bool):
+    parent = where.rsplit(".", 1)[0] if "." in where else "scenario"
+    if isinstance(node, list):
+        names = [_tool_name(t) for t in node]
+        if part in names:
+            return node[names.index(part)]
+        if part.isdigit() and int(part) < len(node):
+            return node[int(part)]
+        have = [n for n in names if n]
+        raise ScenarioError(f"override {dotted}: no {part!r} in {parent}"
+                            + (f" (have: {', '.join(have)})" if have else f" ({len(node)} entries)"))
+    if not isinstance(node, dict):
+        raise ScenarioError(f"override {dotted}: {parent} is a value, not a table")
+    if part not in node:
+        if not create:
+            raise ScenarioError(f"override {dotted}: no field {where}")
+        node[part] = {}
+    return node[part]
