@@ -14,6 +14,9 @@ Two problems are solved:
   the eigenvector from the adjugate), then polished with Newton steps on the rotation. Tests check
   it against the Umeyama SVD. Everything is written as element-wise arithmetic over the batch,
   because LAPACK's per-matrix SVD is two orders of magnitude slower for millions of 3x3 problems.
+  A single problem, or a batch of up to ``_SMALL``, takes a short path instead (the Umeyama SVD
+  in a dozen numpy calls, tens of microseconds): the element-wise path costs several hundred
+  small numpy calls whatever the batch size. Both give the same minimiser and status to rounding.
 - anisotropically weighted least squares, ``min sum_i |W_i (R x_i + t - y_i)|^2`` with
   ``W_i = Sigma_i^(-1/2)`` for FLE covariance ``Sigma_i``: iterative in the manner of
   Balachandran & Fitzpatrick (2009): start from the unweighted solution, then linearise the
@@ -31,6 +34,7 @@ status raises :class:`RegistrationError`.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +52,11 @@ DEGENERATE_RTOL = 1e-9
 # Batch elements are processed in chunks of this size: the element-wise arithmetic then works on
 # arrays that stay in cache, and memory does not grow with the batch.
 _CHUNK = 8192
+
+# Unweighted batches up to this size take the short path (:func:`_register_small`): a dozen numpy
+# calls in all, where the element-wise path makes several hundred whatever the batch size. Its
+# per-element cost (LAPACK's 3x3 SVD) is higher, so it stops paying a few hundred elements on.
+_SMALL = 64
 
 
 class RegistrationStatus(enum.IntEnum):
@@ -189,7 +198,15 @@ def register(source, target, weights=None, *, max_iter: int = 100, tol: float = 
         raise RegistrationError(f"leading axes do not broadcast: source {src.shape}, target {tgt.shape}"
                                 + ("" if W is None else f", weights {W.shape}")) from None
     unbatched = len(batch) == 0
-    count = int(np.prod(batch))
+    count = math.prod(batch)
+    if W is None and n >= 3 and 0 < count <= _SMALL:
+        small = _register_small(_stack(src, batch, count), _stack(tgt, batch, count))
+        if small is not None:
+            R, t, fre_, status = small
+            if unbatched and status[0]:
+                raise RegistrationError(f"registration failed: {_WHY[RegistrationStatus(int(status[0]))]}")
+            return Registration(R.reshape(batch + (3, 3)), t.reshape(batch + (3,)), fre_.reshape(batch),
+                                status.reshape(batch))
 
     R = np.full((count, 3, 3), np.nan)
     t = np.full((count, 3), np.nan)
@@ -219,6 +236,54 @@ def register(source, target, weights=None, *, max_iter: int = 100, tol: float = 
         raise RegistrationError(f"registration failed: {_WHY[RegistrationStatus(int(status[0]))]}")
     return Registration(R.reshape(batch + (3, 3)), t.reshape(batch + (3,)), fre_.reshape(batch),
                         status.reshape(batch))
+
+
+def _register_small(src: np.ndarray, tgt: np.ndarray):
+    """The unweighted problem for a few elements at once: ``src``, ``tgt`` (b, N, 3), N >= 3.
+
+    Arun / Umeyama in a dozen numpy calls: ``S = sum_i x_i y_i^T = U diag(s) V^T`` of the
+    centred points, ``R = V diag(1, 1, d) U^T`` with ``d = det(V U^T)`` (never a reflection). The
+    result is the same least-squares minimiser the element-wise path reaches (to rounding), with
+    the same status rules: the Hessian of ``-tr(R S)`` at the minimum has the eigenvalues
+    ``k_j + k_l`` of the eigenvalues ``k = (s1, s2, d s3)`` of ``R S`` (in pairs), so the
+    configuration is degenerate unless ``s2 + d s3 > DEGENERATE_RTOL * tr(H)``, ``tr(H) = 2 sum k``
+    (Sylvester's test of :func:`_positive_definite`, in the eigenbasis). The FRE is summed directly
+    over the centred residuals. Returns None where anything is non-finite, which the element-wise
+    path sorts out per element.
+    """
+    if not (np.isfinite(src).all() and np.isfinite(tgt).all()):
+        return None
+    n = src.shape[1]
+    xbar = np.add.reduce(src, axis=1) / n
+    ybar = np.add.reduce(tgt, axis=1) / n
+    xs = src - xbar[:, None]
+    ys = tgt - ybar[:, None]
+    U, s, Vt = np.linalg.svd(np.matmul(xs.swapaxes(1, 2), ys))
+    V = Vt.swapaxes(1, 2)
+    R = np.matmul(V, U.swapaxes(1, 2))
+    d = np.linalg.det(R)  # +-1
+    k3 = s[:, 2]
+    if (d < 0).any():
+        # V diag(1, 1, -1) U^T = V U^T - 2 v3 u3^T, where det(V U^T) = -1
+        flip = d < 0
+        R[flip] -= 2.0 * V[flip, :, 2:] * U[flip, :, 2][:, None, :]
+        k3 = np.where(flip, -k3, k3)
+    trH = 2.0 * (s[:, 0] + s[:, 1] + k3)
+    ok = (s[:, 1] + k3 > DEGENERATE_RTOL * np.abs(trH)) & (trH > 0)
+    t = ybar - np.matmul(R, xbar[:, :, None])[:, :, 0]
+    r = np.matmul(xs, R.swapaxes(1, 2)) - ys
+    fre_ = np.sqrt(np.einsum("bij,bij->b", r, r) / n)
+    status = np.where(ok, np.int8(RegistrationStatus.OK), np.int8(RegistrationStatus.DEGENERATE))
+    if not ok.all():
+        R[~ok], t[~ok], fre_[~ok] = np.nan, np.nan, np.nan
+    return R, t, fre_, status
+
+
+def _stack(a: np.ndarray, batch: tuple, count: int) -> np.ndarray:
+    """Points (..., N, 3) -> (count, N, 3), broadcast over ``batch`` only where needed."""
+    if a.shape[:-2] != batch:
+        a = np.broadcast_to(a, batch + a.shape[-2:])
+    return a.reshape((count,) + a.shape[-2:])
 
 
 def _flatten(a: np.ndarray, batch: tuple, core: int) -> np.ndarray:

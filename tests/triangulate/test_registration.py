@@ -250,3 +250,79 @@ def test_newton_polish_converges_from_a_rotation_far_from_the_optimum():
     assert ok1.all() and ok2.all()
     np.testing.assert_allclose(np.moveaxis(R1, -1, 0), R_opt, atol=1e-12)
     np.testing.assert_allclose(np.moveaxis(R2, -1, 0), R_opt, atol=1e-12)
+
+
+#: The issue's requirement for the short path: the same answer as the element-wise path to 1e-12
+#: (rad for R, mm per mm of coordinate magnitude for t). Both compute the unique minimiser in
+#: double precision, so they differ at rounding level (~1e-15 times the configuration's condition,
+#: <= 100 for the >= 1 % thin sets drawn).
+SHORT_PATH = 1e-12
+
+
+def _elementwise(*args, **kwargs):
+    """``register`` with the short path switched off."""
+    from tracksynth.triangulate import registration as reg_mod
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(reg_mod, "_SMALL", 0)
+        return register(*args, **kwargs)
+
+
+def _fre_rounding_mm(x, fre_mm):
+    """Rounding of the element-wise path's FRE, which it takes from the moments,
+    ``L^2 (tr Pxx + sum |y|^2 - 2 tr(R S)) / n`` (O(1) terms in units of the spread L): an error
+    of a few eps in that difference is ``eps L^2 / fre`` in the FRE (64 eps allows for the sums)."""
+    L2 = np.mean(np.sum((x - x.mean(0)) ** 2, axis=-1))
+    return 64 * np.finfo(float).eps * L2 / np.maximum(fre_mm, 1e-300)
+
+
+@settings(max_examples=60, deadline=None)
+@given(point_sets_mm(), rotations, translations_mm, st.integers(0, 2**32 - 1), st.integers(1, 9))
+def test_short_path_equals_the_elementwise_path(x, R, t, seed, batch):
+    rng = np.random.default_rng(seed)
+    y = x @ R.T + t + rng.normal(0.0, 0.01 * np.abs(x).max(), (batch,) + x.shape)
+    if batch == 1:
+        y = y[0]
+    short, ref = register(x, y), _elementwise(x, y)
+    assert np.all(short.status == ref.status) and np.all(short.ok)
+    scale = max(np.abs(x).max(), np.abs(y).max())
+    np.testing.assert_allclose(short.R, ref.R, rtol=0, atol=SHORT_PATH)
+    np.testing.assert_allclose(short.t, ref.t, rtol=0, atol=SHORT_PATH * scale)
+    np.testing.assert_allclose(short.fre, ref.fre, rtol=0, atol=np.max(_fre_rounding_mm(x, ref.fre)))
+    # The short path sums the residuals themselves, so it is the exact RMS residual.
+    np.testing.assert_allclose(short.fre, fre(short.R, short.t, x, y), rtol=1e-12)
+
+
+def test_single_call_equals_the_same_problem_in_a_large_batch():
+    # A batch above the short path's size takes the element-wise path: the single call must give
+    # the same pose as its element there.
+    from tracksynth.triangulate import registration as reg_mod
+
+    rng = np.random.default_rng(21)
+    R = Rotation.random(3 * reg_mod._SMALL, random_state=rng).as_matrix()
+    y = np.einsum("bij,nj->bni", R, TOOL1) + [0.0, 0.0, 1500.0] + rng.normal(0, 0.1, (len(R), 4, 3))
+    big = register(TOOL1, y)
+    for k in (0, 17, len(R) - 1):
+        one = register(TOOL1, y[k])
+        assert one.R.shape == (3, 3) and one.status.shape == () and int(one.status) == 0
+        np.testing.assert_allclose(one.R, big.R[k], rtol=0, atol=SHORT_PATH)
+        np.testing.assert_allclose(one.t, big.t[k], rtol=0, atol=SHORT_PATH * 1500.0)
+        np.testing.assert_allclose(one.fre, big.fre[k], rtol=0, atol=_fre_rounding_mm(TOOL1, big.fre[k]))
+
+
+def test_short_path_gives_the_same_statuses():
+    rng = np.random.default_rng(22)
+    collinear = np.array([[0, 0, 0], [1, 1, 1], [2, 2, 2], [5, 5, 5]], float) * 10
+    mirrored = TOOL1 * [1, 1, -1] + [0.0, 0.0, 5.0]  # flat: mirrored is a rotation (OK)
+    x3 = rng.normal(0, 50, (4, 3))
+    src = np.stack([TOOL1, collinear, TOOL1, np.zeros((4, 3)), TOOL1, x3])
+    tgt = np.stack([TOOL1 + 1.0, collinear + 3.0, np.full((4, 3), 7.0), TOOL1, mirrored, x3 * [1, 1, -1]])
+    short, ref = register(src, tgt), _elementwise(src, tgt)
+    S = RegistrationStatus
+    assert list(short.status) == list(ref.status) == [S.OK, S.DEGENERATE, S.DEGENERATE, S.DEGENERATE, S.OK, S.OK]
+    ok = short.ok
+    np.testing.assert_allclose(short.R[ok], ref.R[ok], rtol=0, atol=SHORT_PATH)
+    np.testing.assert_allclose(np.linalg.det(short.R[ok]), 1.0, atol=1e-12)  # never a reflection
+    assert np.isnan(short.R[~ok]).all() and np.isnan(short.t[~ok]).all() and np.isnan(short.fre[~ok]).all()
+    with pytest.raises(RegistrationError, match="collinear"):
+        register(collinear, collinear + 3.0)
