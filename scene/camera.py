@@ -105,19 +105,16 @@ class Camera:
     def undistort_pixels(self, uv: np.ndarray) -> np.ndarray:
         """Pixels (..., 2) -> ideal normalised coordinates (..., 2).
 
-        OpenCV's iterative ``undistortPoints`` gives the start, then Newton steps on the exact
-        model polish it to rounding (OpenCV alone stops at its fixed-point iteration's accuracy).
+        OpenCV's iterative undistortion gives the start, then Newton steps on the exact model
+        polish it to rounding (OpenCV alone stops at its fixed-point iteration's accuracy).
         """
-        import cv2
-
         uv = np.asarray(uv, dtype=float)
         shape = uv.shape
         flat = uv.reshape(-1, 2)
         target = np.column_stack([(flat[:, 0] - self.cx_px) / self.fx_px, (flat[:, 1] - self.cy_px) / self.fy_px])
         if not self.has_distortion:
             return target.reshape(shape)
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-        xy = cv2.undistortPoints(flat.reshape(-1, 1, 2), self.K, self.D, criteria=crit).reshape(-1, 2)
+        xy = _cv_undistort(flat, self.K, self.D)
         for _ in range(4):
             resid = self.distort(xy) - target
             xy = xy - np.linalg.solve(self.distortion_jacobian(xy), resid[..., None])[..., 0]
@@ -128,3 +125,19 @@ class Camera:
         u, v = uv[..., 0], uv[..., 1]
         return ((u >= -0.5 + margin_px) & (u <= self.width_px - 0.5 - margin_px)
                 & (v >= -0.5 + margin_px) & (v <= self.height_px - 0.5 - margin_px))
+
+
+def _cv_undistort(uv: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """``cv2`` iterative undistortion of pixels (N, 2) -> normalised (N, 2), 50 iterations or
+    1e-10, on every OpenCV that pyproject.toml allows: 4.x has the criteria only in
+    ``undistortPointsIter`` (its ``undistortPoints`` refuses the keyword), 5.x only in
+    ``undistortPoints``."""
+    import cv2
+
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    src = np.ascontiguousarray(uv, dtype=float).reshape(-1, 1, 2)
+    if hasattr(cv2, "undistortPointsIter"):
+        out = cv2.undistortPointsIter(src, K, D, None, None, crit)
+    else:
+        out = cv2.undistortPoints(src, K, D, criteria=crit)
+    return out.reshape(-1, 2)
