@@ -3,6 +3,11 @@
 Ground truth is taken at that camera's capture time (mid-exposure) and given in camera-1
 coordinates; ``u_px, v_px`` project the marker centre into that camera with the full camera
 model, as ``cv2.projectPoints`` with ``calibration.yaml`` does.
+
+A rolling shutter (``timing.cameraN.readout_s`` > 0) exposes row r ``readout_s r / (H - 1)``
+after row 0: the renderer gets the scene at every row's own instants, and each marker's truth is
+taken at its own capture time ``t_capture_s``, the mid-exposure of the row through its projected
+centre (``scene.timing.rolling_capture_times``). The frame's timing and ``poses`` are row 0's.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import numpy as np
 
 from tracksynth.scene import Scenario
 from tracksynth.scene.pose import apply, quat_wxyz
+from tracksynth.scene.timing import rolling_capture_times
 
 from .renderer import Bodies, Renderer, Spheres, instants
 
@@ -42,7 +48,7 @@ class CameraFrame:
     image: np.ndarray
     timing: FrameTiming
     n_instants: int
-    markers: list  # rows: tool, marker, x, y, z (camera 1), radius, u, v, visible
+    markers: list  # rows: tool, marker, x, y, z (camera 1), radius, u, v, visible, t_capture_s
     poses: list  # rows: tool, qw, qx, qy, qz, tx, ty, tz (T_cam1_tool at capture time)
     png: bytes | None = None  # the encoded image, when a worker process has encoded it
 
@@ -90,12 +96,15 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
         return rs.min_passes
     cam = scenario.rig.cameras()[camera]
     t = timing.t_exposure_start_s + np.linspace(0.0, timing.exposure_s, PROBE_INSTANTS)
+    et = scenario.timing[camera]
+    if et.rolling:  # the windows of the first, middle and last rows
+        t = t[None, :] + et.row_delay_s(np.array([0.0, 0.5, 1.0]) * (cam.height_px - 1), cam.height_px)[:, None]
     longest = 0.0
     for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools):
-        uv = cam.project(apply(R, p, ti.tool.markers))  # (T, M, 2)
-        step = np.linalg.norm(np.diff(uv, axis=0), axis=-1)
+        uv = cam.project(apply(R, p, ti.tool.markers))  # (T, M, 2) or (3, T, M, 2)
+        step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)
         if np.all(np.isfinite(step)):
-            longest = max(longest, float(step.sum(axis=0).max()))
+            longest = max(longest, float(step.sum(axis=-2).max()))
     need = math.ceil(longest / rs.max_step_px) if longest > 0 else 1
     return int(min(rs.max_time_samples, max(need, rs.min_passes)))
 
@@ -106,11 +115,14 @@ def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, came
     timing = frame_timing(scenario, frame, camera)
     n = choose_instants(scenario, camera, timing)
     t = instants(timing.t_exposure_start_s, timing.exposure_s, n)
+    et = scenario.timing[camera]
+    if et.rolling:  # (H, n): row r's own instants
+        t = t[None, :] + et.row_delay_s(np.arange(cam.height_px), cam.height_px)[:, None]
     rs = scenario.render
 
     centres, radius, bright, bodies = [], [], [], []
     for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools):
-        centres.append(apply(R, p, ti.tool.markers))  # (n, M, 3)
+        centres.append(apply(R, p, ti.tool.markers))  # (n, M, 3), rolling (H, n, M, 3)
         radius += [ti.tool.radius_mm] * len(ti.tool.markers)
         bright += [1.0] * len(ti.tool.markers)
         if ti.tool.body is not None:
@@ -118,10 +130,10 @@ def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, came
             bodies.append((apply(R, p, np.asarray(mesh.vertices)), np.asarray(mesh.faces)))
     strays = _strays_cam(scenario, camera)
     if len(strays):
-        centres.append(np.broadcast_to(strays, (n,) + strays.shape))
+        centres.append(np.broadcast_to(strays, t.shape + strays.shape))
         radius += [s.radius_mm for s in scenario.strays]
         bright += [s.brightness for s in scenario.strays]
-    C = np.concatenate(centres, axis=1) if centres else np.zeros((n, 0, 3))
+    C = np.concatenate(centres, axis=-2) if centres else np.zeros(t.shape + (0, 3))
     coverage, _ = renderer.coverage(
         cam, Spheres(C, np.asarray(radius, float), np.asarray(bright, float)), Bodies(tuple(bodies)),
         supersampling=rs.supersampling, profile_exponent=None if rs.profile == "flat" else rs.profile_exponent,
@@ -129,29 +141,61 @@ def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, came
     sensor = scenario.sensor
     electrons = sensor.electrons(coverage, timing.exposure_s)
     image = sensor.digitise(electrons, rngs(scenario.seed, frame, camera)[0] if scenario.noise else None)
-    markers, poses = ground_truth(scenario, camera, timing.t_capture_s)
+    markers, poses = ground_truth(scenario, camera, timing.t_capture_s, timing.t_exposure_start_s)
     return CameraFrame(frame, camera, image, timing, n, markers, poses)
 
 
-def ground_truth(scenario: Scenario, camera: int, t_capture_s: float):
+def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure_start_s: float | None = None):
+    """Marker rows and poses of one camera's frame. ``t_capture_s`` is the frame's (row 0's)
+    capture time; with a rolling shutter each marker is taken at its own capture time, solved
+    from ``t_exposure_start_s`` (row 0's exposure start)."""
     cam = scenario.rig.cameras()[camera]
     T = scenario.rig.T_cam_cam1(camera)
+    et = scenario.timing[camera]
     markers, poses = [], []
     t = np.array([t_capture_s])
     for ti in scenario.tools:
         R, p = ti.motion.poses(t)
         R, p = R[0], p[0]
-        x_cam1 = ti.tool.markers @ R.T + p
-        x_cam = x_cam1 @ T.R.T + T.t
-        uv = cam.project(x_cam)
-        visible = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
-        if ti.tool.body is not None and visible.any():
-            visible &= ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
-        for k in range(len(x_cam1)):
-            markers.append((ti.tool.name, k, *x_cam1[k], ti.tool.radius_mm, *uv[k], int(visible[k])))
+        if et.rolling:
+            start = t_capture_s - 0.5 * et.exposure_s if t_exposure_start_s is None else t_exposure_start_s
+            markers += _rolling_markers(scenario, camera, ti, start)
+        else:
+            x_cam1 = ti.tool.markers @ R.T + p
+            x_cam = x_cam1 @ T.R.T + T.t
+            uv = cam.project(x_cam)
+            visible = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+            if ti.tool.body is not None and visible.any():
+                visible &= ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
+            for k in range(len(x_cam1)):
+                markers.append((ti.tool.name, k, *x_cam1[k], ti.tool.radius_mm, *uv[k], int(visible[k]), t_capture_s))
         q = quat_wxyz(R)
         poses.append((ti.tool.name, *q, *p))
     return markers, poses
+
+
+def _rolling_markers(scenario: Scenario, camera: int, ti, t_exposure_start_s: float) -> list:
+    """Marker rows of one tool for a rolling-shutter camera, each at its own capture time."""
+    cam = scenario.rig.cameras()[camera]
+    T = scenario.rig.T_cam_cam1(camera)
+    m = ti.tool.markers
+    idx = np.arange(len(m))
+
+    def at(tk):
+        R, p = ti.motion.poses(tk)  # (M, 3, 3), (M, 3): marker k at its own time tk[k]
+        x_cam1 = np.einsum("kij,kj->ki", R, m) + p
+        return R, p, x_cam1, x_cam1 @ T.R.T + T.t
+
+    tk = rolling_capture_times(scenario.timing[camera], t_exposure_start_s, cam.height_px,
+                               lambda tk: cam.project(at(tk)[3])[:, 1], len(m))
+    R, p, x_cam1, x_cam = at(tk)
+    uv = cam.project(x_cam)
+    visible = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+    if ti.tool.body is not None:
+        mesh = ti.tool.body.trimesh()
+        for k in idx[visible]:
+            visible[k] = not _occluded(mesh, R[k], p[k], T, x_cam[k:k + 1], ti.tool.radius_mm)[0]
+    return [(ti.tool.name, k, *x_cam1[k], ti.tool.radius_mm, *uv[k], int(visible[k]), float(tk[k])) for k in idx]
 
 
 def _occluded(mesh, R, p, T, x_cam, radius_mm) -> np.ndarray:

@@ -121,7 +121,15 @@ class Renderer:
 
         Every instant i of ``spheres.centres_mm`` is drawn with sub-pixel grid offset
         ``geometry.pass_offsets(n)[i]``; the image is the mean over instants.
+
+        A rolling shutter: ``spheres.centres_mm`` of shape (H, n, K, 3) (and body vertices
+        (H, n, V, 3)) give the scene at row r's own n instants; row r of the image is then the
+        mean over *its* instants, each drawn exactly as a global-shutter instant is (one
+        supersampled strip of the tile per row), so every row is integrated over its own window
+        with the accuracy a global-shutter image has.
         """
+        if np.ndim(spheres.centres_mm) == 4:
+            return self._coverage_rolling(camera, spheres, bodies, supersampling, profile_exponent, margin_px)
         H, W = camera.height_px, camera.width_px
         image = np.zeros((H, W), np.float32)
         C = np.asarray(spheres.centres_mm, float)
@@ -152,63 +160,159 @@ class Renderer:
         boxes = np.concatenate([lo, hi], axis=1)
         groups = geometry.merge_boxes(boxes)
         offsets = geometry.pass_offsets(n, supersampling)
-        s = supersampling
 
-        # Lay out tiles (group, instant) on shelves of the atlas; draw a page when it is full.
-        tiles, pos_parts, rad_parts, face_parts = [], [], [], []
-        x = y = shelf_h = 0
-        n_verts = 0
-
-        def flush():
-            nonlocal tiles, pos_parts, rad_parts, face_parts, n_verts
-            if not tiles:
-                return
-            page_w = max(t[0] + t[2] for t in tiles)
-            page_h = max(t[1] + t[3] for t in tiles)
-            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
-                               np.concatenate(face_parts), page_w, page_h)
-            for ax, ay, tw, th, (u0, v0) in tiles:
-                blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
-                _paste(image, blk / n, u0, v0)
-            tiles, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
-
-        group_boxes = []
+        jobs = []
         for members in groups:
             u0, v0 = boxes[members, 0].min(), boxes[members, 1].min()
             u1, v1 = boxes[members, 2].max(), boxes[members, 3].max()
             if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
                 continue
+
+            def tiles(members=members, box=(u0, v0, u1, v1)):
+                body_tris = _body_triangles(camera, bodies, box)
+                for i in range(n):
+                    yield (uv[i, members], verts[i, members, :, 2], rad[i, members],
+                           body_tris[i] if body_tris else (), offsets[i], None)
+
+            jobs.append(((u0, v0, u1, v1), n, tiles))
+        self._draw_tiles(image, jobs, faces, supersampling, n)
+        return image, drawn
+
+    def _coverage_rolling(self, camera: Camera, spheres: Spheres, bodies: Bodies, supersampling: int,
+                          profile_exponent: float | None, margin_px: int) -> tuple[np.ndarray, np.ndarray]:
+        """``coverage`` for centres (H, n, K, 3): row r at its own instants (see ``coverage``)."""
+        H, W = camera.height_px, camera.width_px
+        image = np.zeros((H, W), np.float32)
+        C = np.asarray(spheres.centres_mm, float)
+        if C.shape[0] != H:
+            raise RenderError(f"rolling-shutter centres must have one slice per image row ({H}), got {C.shape[0]}")
+        n, K = C.shape[1:3]
+        r = np.asarray(spheres.radius_mm, float)
+        if K == 0:
+            return image, np.zeros(0, bool)
+        rows = np.arange(H)
+        z_ok = np.all(C[..., 2] - r > ZNEAR_MM, axis=(0, 1))
+        centre_uv = camera.project(C)  # (H, n, K, 2)
+        sight_mm = np.sqrt(np.maximum(np.sum(C * C, axis=-1) - r * r, 1e-9)).min(axis=(0, 1))
+        radius_px = np.where(z_ok, max(camera.fx_px, camera.fy_px) * r / sight_mm, 0.0)
+        reach = radius_px + 2.0 + margin_px
+        # Row r needs marker k when k, at one of r's own instants, comes within reach of r.
+        with np.errstate(invalid="ignore"):
+            du = centre_uv[..., 0]
+            dv = np.abs(centre_uv[..., 1] - rows[:, None, None])
+            relevant = np.any((dv <= reach) & (du > -reach) & (du < W - 1 + reach), axis=1)  # (H, K)
+        drawn = z_ok & relevant.any(axis=0) & np.all(np.isfinite(centre_uv), axis=(0, 1, 3))
+        idx = np.nonzero(drawn)[0]
+        if idx.size == 0:
+            return image, drawn
+        n_rim = geometry.rim_vertices(float(radius_px[idx].max()))
+        n_rings = 2 if profile_exponent is None else 8
+        bright = np.asarray(spheres.brightness, float)
+
+        def caps(row_lo, row_hi, members):
+            v, rd, f = geometry.sphere_caps(C[row_lo:row_hi + 1][:, :, members], r[members], n_rim, n_rings,
+                                            profile_exponent)
+            return v, rd * bright[members][None, None, :, None], f, camera.project(v)  # (h, n, m, V, .)
+
+        def box_of(uv, row_lo, row_hi):
+            lo = np.floor(uv.min(axis=(0, 1, 2, 3)) + 0.5).astype(int) - margin_px
+            hi = np.floor(uv.max(axis=(0, 1, 2, 3)) + 0.5).astype(int) + margin_px
+            return np.array([lo[0], min(lo[1], row_lo), hi[0], max(hi[1], row_hi)])
+
+        span = {}
+        boxes = []
+        for k in idx:
+            need = np.nonzero(relevant[:, k])[0]
+            span[k] = (int(need.min()), int(need.max()))
+            boxes.append(box_of(caps(*span[k], [k])[3], *span[k]))
+        boxes = np.array(boxes)
+        offsets = geometry.pass_offsets(n, supersampling)
+        faces = geometry.cap_template(n_rim, n_rings)[2]
+
+        jobs = []
+        for g in geometry.merge_boxes(boxes):
+            members = idx[g]
+            row_lo = min(span[k][0] for k in members)
+            row_hi = max(span[k][1] for k in members)
+            verts, rad, _, uv = caps(row_lo, row_hi, members)
+            u0, v0, u1, v1 = (int(x) for x in box_of(uv, row_lo, row_hi))
+            if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
+                continue
+
+            def tiles(verts=verts, rad=rad, uv=uv, row_lo=row_lo, row_hi=row_hi, box=(u0, v0, u1, v1)):
+                for j, row in enumerate(range(row_lo, row_hi + 1)):
+                    body_tris = _body_triangles(camera, Bodies(tuple((bv[row], bf) for bv, bf in bodies.items)), box)
+                    for i in range(n):
+                        yield (uv[j, i], verts[j, i, :, :, 2], rad[j, i], body_tris[i] if body_tris else (),
+                               offsets[i], row - box[1])
+
+            jobs.append(((u0, v0, u1, v1), (row_hi - row_lo + 1) * n, tiles))
+        self._draw_tiles(image, jobs, faces, supersampling, n)
+        return image, drawn
+
+    def _draw_tiles(self, image: np.ndarray, jobs: list, faces: np.ndarray, s: int, n: int) -> None:
+        """Draw tiles into atlas pages and add their box-filtered pixels, divided by the ``n``
+        instants, to ``image``.
+
+        ``jobs``: per group of markers ``(box (u0, v0, u1, v1), number of tiles, tiles())``, where
+        ``tiles()`` yields per tile (projected cap vertices (m, V, 2), their depths (m, V), radiance
+        (m, V), body triangles, sub-pixel offset (2,), strip): ``strip`` None adds the whole tile,
+        an int k adds only its row k (a rolling-shutter row drawn at its own instant).
+        """
+        H, W = image.shape
+        pending, pos_parts, rad_parts, face_parts = [], [], [], []
+        x = y = shelf_h = 0
+        n_verts = 0
+
+        def flush():
+            nonlocal pending, pos_parts, rad_parts, face_parts, n_verts
+            if not pending:
+                return
+            page_w = max(t[0] + t[2] for t in pending)
+            page_h = max(t[1] + t[3] for t in pending)
+            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
+                               np.concatenate(face_parts), page_w, page_h)
+            for ax, ay, tw, th, (u0, v0), strip in pending:
+                if strip is None:
+                    blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
+                    _paste(image, blk / n, u0, v0)
+                else:
+                    a = ay + strip * s
+                    blk = atlas[a:a + s, ax:ax + tw].reshape(1, s, tw // s, s).mean(axis=(1, 3))
+                    _paste(image, blk / n, u0, v0 + strip)
+            pending, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
+
+        sized = []
+        for (u0, v0, u1, v1), count, tiles in jobs:
             tw, th = (u1 - u0 + 1) * s, (v1 - v0 + 1) * s
             if tw > self.atlas_px or th > self.atlas_px:
                 raise RenderError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px} px atlas "
                                   f"holds at supersampling {s}: lower render.supersampling or move it away")
-            group_boxes.append((members, u0, v0, u1, v1, tw, th))
-        if not group_boxes:
-            return image, drawn
+            sized.append((u0, v0, tw, th, count, tiles))
+        if not sized:
+            return
         # shelves about as wide as the tiles' total area is tall: a squarish page to read back
-        area = sum(g[5] * g[6] for g in group_boxes) * n
-        shelf_w = int(min(self.atlas_px, max(max(g[5] for g in group_boxes), math.ceil(1.25 * math.sqrt(area)))))
+        area = sum(g[2] * g[3] * g[4] for g in sized)
+        shelf_w = int(min(self.atlas_px, max(max(g[2] for g in sized), math.ceil(1.25 * math.sqrt(area)))))
 
-        for members, u0, v0, u1, v1, tw, th in group_boxes:
-            body_tris = _body_triangles(camera, bodies, (u0, v0, u1, v1))
-            for i in range(n):
+        for u0, v0, tw, th, _, tiles in sized:
+            origin = np.array([u0, v0], float)
+            for uv, z, rad, body_tris, offset, strip in tiles():
                 if x + tw > shelf_w:
                     x, y, shelf_h = 0, y + shelf_h, 0
                 if y + th > self.atlas_px:
                     flush()
                     x = y = shelf_h = 0
-                origin = np.array([u0, v0], float)
-                at = pixels_to_atlas(uv[i, members], origin, np.array([x, y], float), s, offsets[i])
-                z = verts[i, members, :, 2]
+                at = pixels_to_atlas(uv, origin, np.array([x, y], float), s, offset)
                 pos = np.concatenate([at, -z[..., None]], axis=-1).reshape(-1, 3)
-                V = uv.shape[2]
-                f = (faces[None] + (np.arange(len(members)) * V)[:, None, None]).reshape(-1, 3)
+                V = uv.shape[1]
+                f = (faces[None] + (np.arange(len(uv)) * V)[:, None, None]).reshape(-1, 3)
                 pos_parts.append(pos)
-                rad_parts.append(rad[i, members].reshape(-1))
+                rad_parts.append(rad.reshape(-1))
                 face_parts.append(f + n_verts)
                 n_verts += len(pos)
-                for bpos, bfaces in body_tris[i] if body_tris else ():
-                    at_b = pixels_to_atlas(bpos[:, :2], origin, np.array([x, y], float), s, offsets[i])
+                for bpos, bfaces in body_tris:
+                    at_b = pixels_to_atlas(bpos[:, :2], origin, np.array([x, y], float), s, offset)
                     bp, bf = _clip_to_box(np.concatenate([at_b, -bpos[:, 2:3]], axis=1), bfaces,
                                           (x, y, x + tw, y + th))
                     if len(bf):
@@ -216,11 +320,10 @@ class Renderer:
                         rad_parts.append(np.zeros(len(bp)))
                         face_parts.append(bf + n_verts)
                         n_verts += len(bp)
-                tiles.append((x, y, tw, th, (u0, v0)))
+                pending.append((x, y, tw, th, (u0, v0), strip))
                 x += tw
                 shelf_h = max(shelf_h, th)
         flush()
-        return image, drawn
 
 
 def _paste(image: np.ndarray, blk: np.ndarray, u0: int, v0: int):

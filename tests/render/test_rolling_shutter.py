@@ -1,0 +1,188 @@
+"""A rolling shutter: every row integrates the scene over its own window, and each marker's truth
+is taken at the instant its row sees it."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from tracksynth.detect import DetectorParams, detect_blobs
+from tracksynth.render.frames import frame_timing, render_camera_frame
+from tracksynth.render.renderer import Renderer, Spheres, instants
+from tracksynth.scene import (Camera, ExposureTiming, Linear, MarkerTool, Pose, RenderSettings, Scenario, Sensor,
+                              StereoRig, StereoTiming, ToolInstance, builtin_tool, default_scenario)
+from tracksynth.scene.timing import rolling_capture_times
+from tracksynth.scene.tolerances import TOL
+
+pytestmark = pytest.mark.gl
+
+CAM = Camera(640, 512, 620.0, 620.0, 319.5, 255.5)
+RIG = StereoRig.toed_in(CAM, 500.0, 1500.0)
+#: linear 16-bit sensor without noise, as in test_exposure.py: the moments are the coverage's
+LINEAR = Sensor(bit_depth=16, full_well_e=1e7, gain_dn_per_e=0.006, dark_level_dn=0.0, read_noise_e=0.0,
+                shot_noise=False, marker_flux_e_per_s=1e9)
+EXPOSURE_S = 1e-3
+ROW_DELAY = lambda readout_s: readout_s / (CAM.height_px - 1)  # s per row
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    r = Renderer()
+    yield r
+    r.close()
+
+
+def _scenario(motion, readout_s, tool=None, supersampling=8, camera2_readout_s=0.0):
+    return Scenario(name="rs", frames=2, frame_rate_hz=50.0, rig=RIG, noise=False, sensor=LINEAR,
+                    render=RenderSettings(supersampling=supersampling),
+                    timing=StereoTiming(ExposureTiming(0.0, EXPOSURE_S, readout_s=readout_s),
+                                        ExposureTiming(0.0, EXPOSURE_S, readout_s=camera2_readout_s)),
+                    tools=(ToolInstance(tool or builtin_tool("tool1"), motion),))
+
+
+def _detected(cf, camera=CAM):
+    """Detections in the order of cf.markers (each truth's nearest blob), and the truths."""
+    uv = detect_blobs(cf.image, DetectorParams(), camera=camera).uv
+    truth = np.array([[m[6], m[7]] for m in cf.markers])
+    d = np.linalg.norm(uv[None] - truth[:, None], axis=-1)
+    assert np.all(d.min(axis=1) < 1.0), "every marker detected"
+    return uv[d.argmin(axis=1)], truth
+
+
+def test_global_shutter_renders_are_byte_identical_to_before_the_rolling_shutter():
+    """readout_s = 0 takes the code path it always took: the images of the default scenario plus
+    a tool with a body and a stray, two frames, both cameras, with noise, hash to what the
+    commit before rolling shutters (25a3fd0) rendered on this platform (OSMesa, llvmpipe)."""
+    extra = Scenario.from_toml('''
+[[tools]]
+name = "pointer"
+markers_mm = [[0, 0, 0], [50, 0, 0], [0, 80, 0], [30, 40, 10]]
+radius_mm = 5.75
+tip_mm = [0.0, -120.0, 0.0]
+body = { kind = "box", extents_mm = [60, 100, 8], T_tool_body = { t_mm = [20, 40, -15] } }
+[tools.motion]
+kind = "linear"
+pose = { rotvec_rad = [3.0, 0.2, 0.0], t_mm = [300.0, 50.0, 1400.0] }
+velocity_mm_s = [-300.0, 200.0, 0.0]
+[[strays]]
+position_mm = [-200.0, 100.0, 1300.0]
+radius_mm = 3.0
+''')
+    sc = default_scenario(frames=2)
+    sc = sc.replace(tools=sc.tools + extra.tools, strays=extra.strays)
+    r = Renderer()
+    try:
+        h = hashlib.sha256()
+        for f in range(2):
+            for c in (0, 1):
+                cf = render_camera_frame(r, sc, f, c)
+                h.update(cf.image.tobytes())
+                assert all(m[-1] == cf.timing.t_capture_s for m in cf.markers)  # global: the frame's instant
+    finally:
+        r.close()
+    assert h.hexdigest() == "2fc04ec7399f8b3d860214a98afc0200486f8d204e9aae207b70f2bfbc01d0f5"
+
+
+def test_each_row_is_the_global_shutter_image_of_its_own_window(renderer):
+    """The rolling render equals, row by row, a global-shutter render of the scene at that row's
+    own instants (same instants, same sub-pixel grid offsets): the rolling shutter adds no
+    approximation of its own, so its accuracy is the global-shutter renderer's (README table:
+    0.004-0.010 px at 4x4)."""
+    sc = _scenario(Linear(Pose((np.pi, 0.0, 0.0), (250.0, 0.0, 1500.0)), (900.0, 700.0, -300.0), (0.5, 1.0, 2.0)),
+                   readout_s=20e-3, supersampling=4)
+    cam = RIG.camera1
+    timing = frame_timing(sc, 1, 0)
+    n = 8
+    t = instants(timing.t_exposure_start_s, timing.exposure_s, n)
+    t_rows = t[None, :] + ROW_DELAY(20e-3) * np.arange(cam.height_px)[:, None]
+    R, p = sc.tools[0].motion.poses(t_rows)
+    C = np.einsum("...ij,nj->...ni", R, sc.tools[0].tool.markers) + p[..., None, :]  # (H, n, 4, 3)
+    radius, bright = np.full(4, 5.75), np.ones(4)
+    rolling, drawn = renderer.coverage(cam, Spheres(C, radius, bright), supersampling=4)
+    assert drawn.all()
+    rows = np.nonzero(rolling.sum(axis=1))[0]
+    assert len(rows) > 10
+    reference = np.zeros_like(rolling)
+    for r in range(rows.min() - 2, rows.max() + 3):
+        reference[r] = renderer.coverage(cam, Spheres(C[r], radius, bright), supersampling=4)[0][r]
+    # float32 sums of the same samples, added in another order
+    np.testing.assert_allclose(rolling, reference, rtol=0, atol=1e-6)
+    assert rolling.sum() == pytest.approx(reference.sum(), rel=1e-6)
+
+
+@pytest.mark.parametrize("velocity_mm_s, readout_s", [
+    ((1200.0, 0.0, 0.0), 10e-3),      # across the rows
+    ((0.0, 1000.0, 0.0), 15e-3),      # along the readout: the fixed point matters (rows move while read)
+    ((0.0, -1000.0, 300.0), 15e-3),   # against it, and in depth
+    ((800.0, 600.0, -400.0), 25e-3),
+])
+def test_a_marker_at_constant_velocity_is_detected_at_its_truth(renderer, velocity_mm_s, readout_s):
+    """u_px, v_px of markers.csv is the projection at t_capture_s, the mid-exposure of the row
+    through the projected centre: the centroid of a rolling-shutter blob (a sheared disc, for
+    constant image velocity exactly an affine image of the global-shutter blob, whose centroid is
+    that fixed point) lies there within the blurred-centroid tolerance, while the frame's own
+    instant is millimetres away."""
+    sc = _scenario(Linear(Pose((np.pi, 0.0, 0.0), (250.0, -100.0, 1500.0)), velocity_mm_s, (0.0, 0.0, 0.0)), readout_s)
+    errors, shifts = [], []
+    for frame in range(2):
+        cf = render_camera_frame(renderer, sc, frame, 0)
+        uv, truth = _detected(cf)
+        errors.append(uv - truth)
+        t_cap = np.array([m[-1] for m in cf.markers])
+        # t_capture_s is the mid-exposure of the row through the marker's centre, consistently
+        np.testing.assert_allclose(t_cap, cf.timing.t_capture_s + ROW_DELAY(readout_s) * truth[:, 1], rtol=0, atol=1e-12)
+        R, p = sc.tools[0].motion.poses(np.array([cf.timing.t_capture_s]))
+        uv_frame = CAM.project(sc.tools[0].tool.markers @ R[0].T + p[0])
+        shifts.append(np.linalg.norm(uv_frame - truth, axis=1))
+    errors = np.concatenate(errors)
+    rms = np.sqrt(np.mean(np.sum(errors ** 2, axis=1)))
+    assert rms <= TOL.blur_centroid_px
+    assert np.min(shifts) > 50 * TOL.blur_centroid_px  # the rolling shutter really moved them
+
+
+def test_the_shift_against_a_global_shutter_is_the_image_velocity_times_the_row_delay(renderer):
+    """A tool moving along camera 1's x at constant depth: every marker keeps its row and moves
+    at a constant w = fx vx / z px/s, so a rolling camera sees it w a v later, a the row delay."""
+    vx, z, readout = 1500.0, 1500.0, 12e-3
+    motion = Linear(Pose((np.pi, 0.0, 0.0), (200.0, -60.0, z)), (vx, 0.0, 0.0), (0.0, 0.0, 0.0))
+    w = CAM.fx_px * vx / z  # px/s
+    for frame in range(2):
+        glob, _ = _detected(render_camera_frame(renderer, _scenario(motion, 0.0), frame, 0))
+        roll, _ = _detected(render_camera_frame(renderer, _scenario(motion, readout), frame, 0))
+        expected = np.stack([w * ROW_DELAY(readout) * glob[:, 1], np.zeros(len(glob))], axis=1)
+        # two centroids' pixelisation biases (TOL.pixelisation_px each) at different phases
+        np.testing.assert_allclose(roll - glob, expected, atol=2 * TOL.pixelisation_px)
+        assert expected[:, 0].min() > 3.0  # px: a real shift
+
+
+def test_a_vertical_bar_is_skewed(renderer):
+    """A column of markers moving sideways: a global shutter sees it vertical, a rolling one sees
+    it lean by the image velocity times the row delay, w a px per row (the classic skew)."""
+    ys = np.arange(-160.0, 161.0, 40.0)
+    bar = MarkerTool("bar", tuple((0.0, y, 0.0) for y in ys) + ((60.0, 0.0, 0.0),), radius_mm=4.0)
+    vx, z, readout = -1000.0, 1400.0, 20e-3
+    motion = Linear(Pose((0.0, 0.0, 0.0), (100.0, 0.0, z)), (vx, 0.0, 0.0), (0.0, 0.0, 0.0))
+    w = CAM.fx_px * vx / z
+    slopes = {}
+    for ro in (0.0, readout):
+        cf = render_camera_frame(renderer, _scenario(motion, ro, tool=bar), 0, 0)
+        uv, truth = _detected(cf)
+        column = uv[:len(ys)]
+        slopes[ro] = np.polyfit(column[:, 1], column[:, 0], 1)[0]  # du/dv
+        np.testing.assert_allclose(uv, truth, atol=2 * TOL.blur_centroid_px)
+    # the slope of a least-squares line through 9 centroids over ~140 rows: its error is the
+    # centroid error (<= 0.02 px) over the rows' spread, ~1e-4 px per row
+    assert slopes[0.0] == pytest.approx(0.0, abs=5e-4)
+    assert slopes[readout] == pytest.approx(w * ROW_DELAY(readout), abs=5e-4)
+    assert abs(w * ROW_DELAY(readout)) > 0.01  # px per row: 2.4 px over the bar
+
+
+def test_rolling_capture_times_solve_the_fixed_point():
+    timing = ExposureTiming(exposure_s=2e-3, readout_s=30e-3)
+    H = 1024
+    v = lambda t: 400.0 + 5000.0 * (t - 0.1)  # a marker crossing 5000 rows/s (a fast one)
+    t = rolling_capture_times(timing, 0.1, H, lambda tk: v(tk), 1)[0]
+    assert t == pytest.approx(0.1 + 1e-3 + timing.row_delay_s(v(t), H), abs=1e-12)
+    # global shutter: the frame's mid-exposure for every marker
+    np.testing.assert_array_equal(rolling_capture_times(ExposureTiming(exposure_s=2e-3), 0.1, H, None, 3),
+                                  np.full(3, 0.1 + 1e-3))
