@@ -200,7 +200,10 @@ def register(source, target, weights=None, *, max_iter: int = 100, tol: float = 
     unbatched = len(batch) == 0
     count = math.prod(batch)
     if W is None and n >= 3 and 0 < count <= _SMALL:
-        small = _register_small(_stack(src, batch, count), _stack(tgt, batch, count))
+        if count == 1:
+            small = _register_one(src.reshape(n, 3), tgt.reshape(n, 3))
+        else:
+            small = _register_small(_stack(src, batch, count), _stack(tgt, batch, count))
         if small is not None:
             R, t, fre_, status = small
             if unbatched and status[0]:
@@ -277,6 +280,35 @@ def _register_small(src: np.ndarray, tgt: np.ndarray):
     if not ok.all():
         R[~ok], t[~ok], fre_[~ok] = np.nan, np.nan, np.nan
     return R, t, fre_, status
+
+
+def _register_one(src: np.ndarray, tgt: np.ndarray):
+    """:func:`_register_small` for one problem (N, 3), N >= 3, with the 3x3 arithmetic in Python
+    floats: on one problem each numpy call costs more than the arithmetic it does."""
+    n = src.shape[0]
+    xbar = np.add.reduce(src, axis=0) / n
+    ybar = np.add.reduce(tgt, axis=0) / n
+    xs = src - xbar
+    ys = tgt - ybar
+    S = xs.T @ ys
+    xb, yb = xbar.tolist(), ybar.tolist()
+    if not (all(map(math.isfinite, xb + yb)) and np.isfinite(S).all()):
+        return None
+    U, s, Vt = np.linalg.svd(S)
+    R = Vt.T @ U.T
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    s1, s2, s3 = s.tolist()
+    if r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20) < 0:
+        R -= 2.0 * np.outer(Vt[2], U[:, 2])  # V diag(1, 1, -1) U^T = V U^T - 2 v3 u3^T
+        s3 = -s3
+    trH = 2.0 * (s1 + s2 + s3)
+    if not (s2 + s3 > DEGENERATE_RTOL * abs(trH) and trH > 0):
+        nan = np.full(3, np.nan)
+        return (np.full((1, 3, 3), np.nan), nan[None], nan[:1],
+                np.full(1, RegistrationStatus.DEGENERATE, np.int8))
+    r = xs @ R.T - ys
+    fre_ = math.sqrt(float(np.vdot(r, r)) / n)
+    return R[None], (ybar - R @ xbar)[None], np.array([fre_]), np.zeros(1, np.int8)
 
 
 def _stack(a: np.ndarray, batch: tuple, count: int) -> np.ndarray:
