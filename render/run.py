@@ -3,12 +3,23 @@
 Each process owns one OpenGL context and renderer, reused for all its frames. Frames are
 independent (each has its own random streams), so the set is the same for any number of
 workers, byte for byte.
+
+The number of workers is bounded by the cores this process may use, the frames and the memory
+available (about ``WORKER_MB`` per worker); a larger request is reduced and the reduction said
+(``RenderSummary.notes``, and a warning on the ``tracksynth`` logger). Workers never outlive the
+render: on Linux the kernel kills each one when its parent dies (``PR_SET_PDEATHSIG``), and a
+thread in each worker also ends it when its parent is no longer the process that started it;
+an aborted render (an error, Ctrl-C, SIGTERM) kills them at once.
 """
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
+import signal
+import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -29,11 +40,43 @@ class RenderSummary:
     seconds: float
     workers: int
     instants: tuple[int, int]  # fewest and most exposure instants used
+    notes: tuple[str, ...] = ()  # what the user should know: workers reduced, nothing in view
 
 
-def _init(scenario: Scenario, backend: str | None):
+#: resident memory of one render worker (pyrender, OpenGL context, atlas), measured ~370 MB at
+#: 1280x1024 (issue 7); used to bound the number of workers by the memory available
+WORKER_MB = 400
+
+log = logging.getLogger("tracksynth")
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """End this worker when its parent dies, however it dies (kill -9 included)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watch thread below still ends it
+    if os.getppid() != parent_pid:  # the parent died before the kernel was told
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="tracksynth-parent-watch", daemon=True).start()
+
+
+def _init(scenario: Scenario, backend: str | None, parent_pid: int | None = None):
     from .renderer import Renderer
 
+    if parent_pid is not None:  # a worker process
+        _die_with_parent(parent_pid)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent handles it
     _worker["scenario"] = scenario
     _worker["renderer"] = Renderer(backend)
 
@@ -49,9 +92,38 @@ def _render_pair(frame: int, encode: bool = True):
     return out
 
 
+def usable_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def available_mb() -> float | None:
+    """Memory available for new processes (MemAvailable), MB; None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def worker_limit(frames: int) -> tuple[int, str]:
+    """The most render processes worth starting, and which bound sets it."""
+    bounds = [(usable_cores(), "cores"), (max(1, frames), "frames")]
+    mem = available_mb()
+    if mem is not None:
+        bounds.append((max(1, int(mem // WORKER_MB)), f"MB of memory available at {WORKER_MB} MB per worker"))
+    n, why = min(bounds, key=lambda b: b[0])
+    return n, f"{n} {why}" if why != "frames" else f"{n} frame{'s' if n > 1 else ''}"
+
+
 def default_workers(frames: int) -> int:
     # a worker process costs about two seconds to start (pyrender and OpenGL imports, context)
-    return 1 if frames < 200 else max(1, min(os.cpu_count() or 1, frames // 100))
+    return 1 if frames < 200 else max(1, min(worker_limit(frames)[0], frames // 100))
 
 
 def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, backend: str | None = None,
@@ -64,8 +136,17 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
     backend = select_backend(backend)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise ImageSetError(f"workers must be an integer >= 0 (0: choose), got {workers!r}")
-    writer = ImageSetWriter(out_dir, scenario, overwrite=overwrite)
+    notes = []
+    limit, why = worker_limit(scenario.frames)
+    if workers > limit:
+        notes.append(f"--workers {workers} reduced to {limit}: {why} (more would only slow the render down)")
+        workers = limit
     workers = workers or default_workers(scenario.frames)
+    if not scenario.tools:
+        notes.append("the scenario has no tools: the images hold no marker")
+    writer = ImageSetWriter(out_dir, scenario, overwrite=overwrite)
+    for n in notes:
+        log.warning("%s", n)
     t0 = time.perf_counter()
     frames = range(scenario.frames)
     counts = []
@@ -79,27 +160,53 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
             # concurrent.futures rather than multiprocessing.Pool: a worker that dies (killed, out of
             # memory) raises BrokenProcessPool here instead of hanging the render for ever
             pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
-                                       initargs=(scenario, backend))
+                                       initargs=(scenario, backend, os.getpid()))
             results = pool.map(_render_pair, frames, chunksize=max(1, min(16, scenario.frames // (4 * workers))))
+        seen = set()
         for pair in results:
             for cf in pair:
                 writer.add(cf)
                 counts.append(cf.n_instants)
+                seen.update(str(row[0]) for row in cf.markers if row[8])  # tool, marker, x, y, z, r, u, v, visible
             bar.update(1)
         if pool is not None:
             pool.shutdown()
+        unseen = [ti.tool.name for ti in scenario.tools if ti.tool.name not in seen]
+        if unseen:
+            note = (f"no marker of tool{'s' if len(unseen) > 1 else ''} {', '.join(unseen)} is in view of either "
+                    f"camera in any frame")
+            notes.append(note)
+            log.warning("%s", note)
         out = writer.commit({"gl_backend": backend})
     except BrokenProcessPool:
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop(pool)
         writer.abort()
         raise ImageSetError("a render worker process died (killed, or out of memory); nothing was written") from None
     except BaseException:
-        if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+        _stop(pool)
         writer.abort()
         raise
     finally:
         bar.close()
         if workers == 1 and "renderer" in _worker:
             _worker.pop("renderer").close()
-    return RenderSummary(out, scenario.frames, time.perf_counter() - t0, workers, (min(counts), max(counts)))
+    return RenderSummary(out, scenario.frames, time.perf_counter() - t0, workers, (min(counts), max(counts)),
+                         tuple(notes))
+
+
+def _stop(pool) -> None:
+    """Cancel what is queued and kill the workers now: an aborted render leaves no process."""
+    if pool is None:
+        return
+    procs = list(getattr(pool, "_processes", {}).values())  # private, but the only handle on them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.kill()
+        except (OSError, ValueError, AttributeError):
+            pass
+    for p in procs:
+        try:
+            p.join(5.0)
+        except (OSError, ValueError, AssertionError):
+            pass
