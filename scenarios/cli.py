@@ -97,22 +97,60 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import logging
+    import signal
+
     from tracksynth.scene import TracksynthError
+
+    class Terminated(KeyboardInterrupt):
+        """SIGTERM or SIGHUP as an exception, so that every abort path (staging removed, workers
+        killed, locks released) runs exactly as for Ctrl-C."""
+
+        def __init__(self, signum):
+            super().__init__(signum)
+            self.signum = signum
+
+    def on_signal(signum, frame):
+        signal.signal(signum, signal.SIG_DFL)  # a second one ends the process at once
+        raise Terminated(signum)
+
+    import threading
+
+    handled = []
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if (sig is not None and threading.current_thread() is threading.main_thread()
+                and signal.getsignal(sig) is signal.SIG_DFL):  # not where nohup ignores it
+            handled.append((sig, signal.signal(sig, on_signal)))
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    name = f"tracksynth {args.command}"
+    logger = logging.getLogger("tracksynth")  # notes of the library (workers reduced, nothing in view)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"{name}: warning: %(message)s"))
+    logger.addHandler(handler)
+    logger.propagate = False
     try:
         out = args.func(args)
     except (UserError, TracksynthError) as exc:
-        print(f"tracksynth {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full or read-only disk, a vanished file: say which and why
-        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
-        print(f"tracksynth {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        path = getattr(exc, "filename", None) or getattr(args, "out", None) or getattr(args, "dir", None)
+        where = f" ({path})" if path else ""
+        print(f"{name}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
+    except Terminated as exc:
+        sig = signal.Signals(exc.signum)
+        print(f"{name}: terminated ({sig.name})", file=sys.stderr)
+        return 128 + int(sig)
     except KeyboardInterrupt:
-        print(f"tracksynth {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        logger.removeHandler(handler)
+        for sig, before in handled:
+            signal.signal(sig, before)
     if out:
         print(out)
     return 0
