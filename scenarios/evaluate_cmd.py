@@ -10,6 +10,8 @@ EPILOG = """examples:
   tracksynth evaluate out/default --truth camera1 --overwrite  # again, at camera 1's mid-exposure time
   tracksynth evaluate out/crf --reference crf64                # tip errors also in the reference tool's frame
   tracksynth evaluate my_copy --tools tools.toml               # no scenario.toml: truth from poses.csv
+  tracksynth evaluate out/default --2d                         # detections.csv against markers.csv, in pixels
+  tracksynth evaluate out/default --2d --gate-px 1.5 --overwrite
 """
 
 
@@ -26,7 +28,14 @@ def add_parser(subparsers):
     p.add_argument("--tools", metavar="FILE.toml",
                    help="tool definitions (default: DIR/scenario.toml; with --tools, a set without its scenario "
                         "is evaluated against DIR/poses.csv)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing DIR/evaluation.csv and .json")
+    p.add_argument("--2d", dest="two_d", action="store_true",
+                   help="score DIR/detections.csv against DIR/markers.csv in the image instead "
+                        "(-> DIR/detections_eval.csv and .json; see docs/scoring.md)")
+    p.add_argument("--gate-px", type=float, metavar="PX",
+                   help="with --2d: largest centroid-to-marker distance of a match (default: each marker's "
+                        "projected radius)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing DIR/evaluation.csv and .json (with --2d: detections_eval.*)")
     p.set_defaults(func=evaluate_command)
     return p
 
@@ -37,6 +46,10 @@ def evaluate_command(args) -> str:
     from .evaluate import EvaluationError, evaluate, read_tracks, summary_text, write_evaluation
 
     d = Path(args.dir)
+    if args.two_d:
+        return _evaluate_2d(args, d)
+    if args.gate_px is not None:
+        raise EvaluationError("--gate-px applies to --2d only")
     for name in ("evaluation.csv", "evaluation.json"):
         if (d / name).exists() and not args.overwrite:
             raise EvaluationError(f"{d / name} exists; use --overwrite to replace it")
@@ -52,3 +65,14 @@ def evaluate_command(args) -> str:
     ev = evaluate(s, read_tracks(d / "tracks.csv"), tools, args.truth, args.reference)
     csv_path, json_path = write_evaluation(ev, d)
     return f"{summary_text(ev)}\nwrote {csv_path} and {json_path}"
+
+
+def _evaluate_2d(args, d: Path) -> str:
+    from .evaluate_2d import EVAL_FILES, Evaluation2DError, score_image_set, summary_text, write_detections_eval
+
+    for name in EVAL_FILES:
+        if (d / name).exists() and not args.overwrite:
+            raise Evaluation2DError(f"{d / name} exists; use --overwrite to replace it")
+    result = score_image_set(d, gate_px=args.gate_px)
+    csv_path, json_path = write_detections_eval(result, d)
+    return f"{summary_text(result)}\nwrote {csv_path} and {json_path}"
