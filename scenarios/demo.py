@@ -57,16 +57,20 @@ def predictions(image_set, tracks_truth_instant: str):
     rig, tool, motion = sc.rig, sc.tools[0].tool, sc.tools[0].motion
     det = read_csv(image_set.root / "detections.csv")
     mk = read_csv(image_set.root / "markers.csv")
-    # centroid scatter: each visible marker's nearest detection minus its true projection
+    # centroid scatter: each visible marker's nearest detection minus its true projection; the
+    # detections grouped by (frame, camera) once, not masked out of the whole table per marker
+    uv_det = np.column_stack([det["u_px"], det["v_px"]])
+    by_image: dict = {}
+    for j, key in enumerate(zip(det["frame"].tolist(), det["camera"].tolist())):
+        by_image.setdefault(key, []).append(j)
     resid = [[], []]
-    for i in range(len(mk["frame"])):
+    for i, (f, c) in enumerate(zip(mk["frame"].tolist(), mk["camera"].tolist())):
         if not mk["visible"][i]:
             continue
-        f, c = mk["frame"][i], mk["camera"][i]
-        sel = (det["frame"] == f) & (det["camera"] == c)
-        if not sel.any():
+        sel = by_image.get((f, c))
+        if not sel:
             continue
-        d = np.column_stack([det["u_px"][sel], det["v_px"][sel]]) - [mk["u_px"][i], mk["v_px"][i]]
+        d = uv_det[sel] - [mk["u_px"][i], mk["v_px"][i]]
         k = np.argmin(np.sum(d * d, axis=1))
         if np.hypot(*d[k]) < 2.0:
             resid[c].append(d[k])
