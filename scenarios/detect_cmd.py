@@ -1,8 +1,8 @@
 """`tracksynth detect DIR`: blobs in every image of an image set -> ``DIR/detections.csv``.
 
 Works on any folder that :class:`tracksynth.render.imageset.ImageSet` opens: ``calibration.yaml``
-plus grayscale images in ``cam0/`` and ``cam1/`` (listed in ``frames.csv`` or paired by sorted
-file name), so a user's own recordings go through it the same way as tracksynth's sets.
+plus grayscale images in ``cam0/`` and ``cam1/`` (listed in ``frames.csv`` or paired by name), so
+a user's own recordings go through it the same way as tracksynth's sets.
 
 Writes, each under a temporary name renamed into place only when complete:
 
@@ -10,8 +10,14 @@ Writes, each under a temporary name renamed into place only when complete:
   convention; ``flags`` the :class:`tracksynth.detect.BlobFlag` bits);
 - ``DIR/detections_status.csv``: frame, camera, image, status (``ok``, ``missing``, ``error``),
   blobs, dark_level_dn, level_dn, message: one row per expected image, so one unreadable or
-  other-size image is recorded, not fatal;
-- ``DIR/detections.json``: the detector parameters used, the versions, the counts.
+  other-size image is recorded, not fatal; its ``image`` column is the record of which files were
+  paired as one frame, and an image that only one camera has is reported by its name;
+- ``DIR/detections.json``: the detector parameters used, the versions, the counts, and how the
+  images were paired (``frames.csv``, the frame number in the file names, or equal file names;
+  never by position).
+
+One process at a time writes DIR: a second ``detect`` (or a ``track``, ``evaluate`` or render
+into it) is refused with exit code 2, naming the process that holds it.
 
 The run stops with one line (exit code 2) only when it cannot go on at all: no such folder, no or
 bad calibration, an existing ``detections.csv`` without ``--overwrite``, or no readable image.
@@ -38,7 +44,7 @@ EPILOG = """examples:
 
 DIR needs calibration.yaml (cv2.FileStorage: image_width, image_height, K1, D1, K2, D2, R, T) and
 grayscale images in DIR/cam0/ and DIR/cam1/ (8 or 16 bit; listed in frames.csv, or paired by
-sorted file name). Output: DIR/detections.csv, DIR/detections_status.csv, DIR/detections.json.
+the frame number in the file names, else by equal names). Output: DIR/detections.csv, DIR/detections_status.csv, DIR/detections.json.
 """
 
 
@@ -90,8 +96,7 @@ def _num(v) -> str:
 
 
 def detect_command(args) -> str:
-    from tracksynth.detect import detect_blobs
-    from tracksynth.render.imageset import ImageSet, load_image, package_versions, write_bytes_atomic
+    from tracksynth.render.imageset import ImageSet, OutputFiles
 
     params = params_from_args(args)  # bad values: DetectError, one line, exit 2
     root = Path(args.dir)
@@ -99,6 +104,15 @@ def detect_command(args) -> str:
     if out.exists() and not args.overwrite:
         raise TracksynthError(f"{out} exists; use --overwrite to replace it")
     iset = ImageSet.open(root)
+    # one writer per folder (a second detect, a track or a render into it is refused), held to the end
+    with OutputFiles(root, guarded=("detections.csv",), overwrite=args.overwrite) as files:
+        return _detect(args, params, root, out, iset, files)
+
+
+def _detect(args, params, root, out, iset, files) -> str:
+    from tracksynth.detect import detect_blobs
+    from tracksynth.render.imageset import load_image, package_versions
+
     cams = iset.rig.cameras()
     width, height = cams[0].width_px, cams[0].height_px
 
@@ -111,7 +125,7 @@ def detect_command(args) -> str:
             entry = iset.entry(frame, camera)
             rel = "" if entry is None else _rel(entry.image, root)
             if entry is None or not Path(entry.image).is_file():
-                msg = f"no image for frame {frame} camera {camera}" if entry is None else f"{rel}: file not found"
+                msg = _missing(iset, root, frame, camera) if entry is None else f"{rel}: file not found"
                 status.append((frame, camera, rel, "missing", 0, "", "", msg))
                 counts["missing"] += 1
                 first_problem = first_problem or msg
@@ -135,10 +149,10 @@ def detect_command(args) -> str:
         raise TracksynthError(f"{root}: no image could be read ({first_problem})")
 
     meta = {"params": {k: getattr(params, k) for k in params.field_names()}, "images": counts,
-            "blobs": len(rows), "versions": package_versions()}
-    write_bytes_atomic(root / "detections_status.csv", _csv(STATUS_COLUMNS, status))
-    write_bytes_atomic(root / "detections.json", (json.dumps(meta, indent=2) + "\n").encode())
-    write_bytes_atomic(out, _csv(COLUMNS, rows))  # last: its presence means the run completed
+            "blobs": len(rows), "pairing": iset.pairing, "versions": package_versions()}
+    files.write("detections_status.csv", _csv(STATUS_COLUMNS, status))
+    files.write("detections.json", (json.dumps(meta, indent=2) + "\n").encode())
+    files.write("detections.csv", _csv(COLUMNS, rows))  # last: its presence means the run completed
 
     n_img = counts["ok"]
     lines = [f"wrote {len(rows)} blobs from {n_img} images ({len(iset.frames)} frames) to {out}",
@@ -147,6 +161,14 @@ def detect_command(args) -> str:
         lines.append(f"  {counts['missing']} missing, {counts['error']} unreadable images "
                      f"(see {root / 'detections_status.csv'}); first: {first_problem}")
     return "\n".join(lines)
+
+
+def _missing(iset, root: Path, frame: int, camera: int) -> str:
+    other = iset.entry(frame, 1 - camera)
+    if other is None:
+        return f"no image for frame {frame} camera {camera}"
+    return (f"cam{camera}/ has no image of frame {frame}: only {_rel(other.image, root)} "
+            f"(paired by {iset.pairing})")
 
 
 def _rel(path, root: Path) -> str:

@@ -97,10 +97,22 @@ def truth_poses(image_set, truth: str) -> tuple[dict, dict]:
     times = {}
     for e in image_set.entries:
         times.setdefault(e.frame, [np.nan, np.nan])[e.camera] = e.t_capture_s
+    sc = image_set.scenario
+    if sc is not None and not all(np.isfinite(t) for c in times.values() for t in c):
+        # no frames.csv: each frame's capture times are the scenario's, at the frame number the
+        # images were paired by (the number in their names)
+        from tracksynth.render.frames import frame_timing
+
+        for f, c in times.items():
+            for cam in (0, 1):
+                if not np.isfinite(c[cam]):
+                    if not 0 <= f < sc.frames:
+                        raise EvaluationError(f"{image_set.root}: frame {f} is not a frame of its scenario.toml "
+                                              f"(0 to {sc.frames - 1}), and frames.csv is missing")
+                    c[cam] = frame_timing(sc, f, cam).t_capture_s
     t_truth = {f: (c[0] if truth == "camera1" else c[1] if truth == "camera2" else 0.5 * (c[0] + c[1]))
                for f, c in times.items()}
     poses = {}
-    sc = image_set.scenario
     if sc is not None and sc.tools:
         frames = sorted(t_truth)
         t = np.array([t_truth[f] for f in frames])
@@ -284,12 +296,16 @@ def evaluate(source, tracks, tools: dict | None = None, truth: str = "midpoint",
     return ev
 
 
-def write_evaluation(ev: Evaluation, out_dir: Path) -> tuple[Path, Path]:
-    from tracksynth.render.imageset import _csv_bytes, write_bytes_atomic
+def write_evaluation(ev: Evaluation, out_dir: Path, overwrite: bool = True) -> tuple[Path, Path]:
+    """``out_dir/evaluation.csv`` and ``.json``, under the folder's lock (another writer of it:
+    OutputBusyError), each atomically; with ``overwrite=False`` neither replaces a file that is
+    there (the new one is kept beside it, OutputConflictError)."""
+    from tracksynth.render.imageset import OutputFiles, _csv_bytes
 
-    csv_path, json_path = out_dir / "evaluation.csv", out_dir / "evaluation.json"
-    write_bytes_atomic(csv_path, _csv_bytes(COLUMNS, ev.rows))
-    write_bytes_atomic(json_path, (json.dumps(ev.summary(), indent=2) + "\n").encode())
+    out_dir = Path(out_dir)
+    with OutputFiles(out_dir, guarded=("evaluation.csv", "evaluation.json"), overwrite=overwrite) as files:
+        csv_path = files.write("evaluation.csv", _csv_bytes(COLUMNS, ev.rows))
+        json_path = files.write("evaluation.json", (json.dumps(ev.summary(), indent=2) + "\n").encode())
     return csv_path, json_path
 
 
@@ -301,10 +317,14 @@ def summary_text(ev: Evaluation) -> str:
         head += f" {'tip/CRF RMS':>12s}"
     lines.append(head)
     for tool, e in s["tools"].items():
-        g = lambda k, m="rms": e[k][m] if k in e else float("nan")
-        line = (f"{tool:10s} {e['found']:4d}/{e['frames']:<4d} {g('pos_err_mm'):7.3f}mm {g('rot_err_deg'):7.3f}° "
-                f"{g('tip_err_mm'):7.3f}mm {g('tip_err_mm', 'max'):7.3f}mm")
+        def g(k, unit, width=7, m="rms"):  # a figure, or why there is none: never "nan mm"
+            return f"{e[k][m]:{width}.3f}{unit}" if k in e else f"{'not found' if not e['found'] else '-':>{width + len(unit)}s}"
+
+        line = (f"{tool:10s} {e['found']:4d}/{e['frames']:<4d} {g('pos_err_mm', 'mm')} {g('rot_err_deg', '°')} "
+                f"{g('tip_err_mm', 'mm')} {g('tip_err_mm', 'mm', m='max')}")
         if s["reference"]:
-            line += f" {g('tip_crf_err_mm'):10.3f}mm"
+            line += f" {g('tip_crf_err_mm', 'mm', 10)}"
         lines.append(line)
+    if not s["tools"]:
+        lines.append("no tool tracked: tracks.csv has no rows")
     return "\n".join(lines)

@@ -13,7 +13,8 @@ translation, NaN where the tool was not found; ``status`` the bits of
 :class:`tracksynth.triangulate.ToolStatus` (0 = tracked with every marker, 1 = not found,
 2 = markers missing, 4 = symmetric tool chosen by continuity, 8 = ambiguous, 16 = registration
 failed or FRE above the limit). It is written under a temporary name and renamed, so a failed
-run leaves no partial file.
+run leaves no partial file; one process at a time writes DIR (a second ``track``, a ``detect`` or
+a render into it is refused with exit code 2, naming the holder).
 """
 
 from __future__ import annotations
@@ -199,14 +200,22 @@ def tracks_csv(frames: list[int], results: list) -> bytes:
 
 
 def track_command(args) -> str:
-    from tracksynth.render.imageset import read_calibration, write_bytes_atomic
-    from tracksynth.triangulate import ToolCatalog, ToolDefinitionWarning, Tracker, TrackerSettings, ToolStatus
+    from tracksynth.render.imageset import OutputFiles
 
     d = Path(args.dir)
     if not d.is_dir():
         _fail(f"{d}: not a folder")
     if (d / "tracks.csv").exists() and not args.overwrite:
         _fail(f"{d / 'tracks.csv'} exists; use --overwrite to replace it")
+    # one writer per folder (a second track, a detect or a render into it is refused), held to the end
+    with OutputFiles(d, guarded=("tracks.csv",), overwrite=args.overwrite) as files:
+        return _track(args, d, files)
+
+
+def _track(args, d: Path, files) -> str:
+    from tracksynth.render.imageset import read_calibration
+    from tracksynth.triangulate import ToolCatalog, ToolDefinitionWarning, Tracker, TrackerSettings, ToolStatus
+
     rig = read_calibration(d / "calibration.yaml")
     tools = load_tools(Path(args.tools) if args.tools else d / "scenario.toml")
     sigma = args.centroid_sigma_px if args.centroid_sigma_px and args.centroid_sigma_px > 0 else None
@@ -226,8 +235,7 @@ def track_command(args) -> str:
     t0 = time.perf_counter()
     results = tracker.track_frames([dets.get(f, empty) for f in frames])
     seconds = time.perf_counter() - t0
-    out = d / "tracks.csv"
-    write_bytes_atomic(out, tracks_csv(frames, results))
+    out = files.write("tracks.csv", tracks_csv(frames, results))
 
     lines = [f"tracked {len(frames)} frames, {len(tools)} tool{'s' if len(tools) > 1 else ''} -> {out} "
              f"({seconds:.2f} s, {len(frames) / max(seconds, 1e-9):.0f} frames/s)"]
