@@ -152,6 +152,7 @@ def pass_offsets(n: int, supersampling: int) -> np.ndarray:
 def merge_boxes(boxes: np.ndarray) -> list[np.ndarray]:
     """Group boxes (N, 4: u0, v0, u1, v1 inclusive pixel indices) that overlap, transitively.
     Returns a list of index arrays, one per group."""
+    boxes = np.asarray(boxes)
     n = len(boxes)
     parent = np.arange(n)
 
@@ -162,15 +163,32 @@ def merge_boxes(boxes: np.ndarray) -> list[np.ndarray]:
         return i
 
     if n > 1:
-        b = boxes
-        ov = ((b[:, None, 0] <= b[None, :, 2]) & (b[None, :, 0] <= b[:, None, 2])
-              & (b[:, None, 1] <= b[None, :, 3]) & (b[None, :, 1] <= b[:, None, 3]))
-        for i, j in zip(*np.nonzero(np.triu(ov, 1))):
+        for i, j in _overlapping_pairs(boxes):
             ri, rj = find(i), find(j)
             if ri != rj:
                 parent[rj] = ri
     roots = np.array([find(i) for i in range(n)])
     return [np.nonzero(roots == r)[0] for r in np.unique(roots)]
+
+
+def _overlapping_pairs(b: np.ndarray) -> list[tuple[int, int]]:
+    """Pairs ``i < j`` of overlapping boxes, in row-major order, from a sweep along u: only boxes
+    whose u-ranges meet are compared, not all N^2 pairs."""
+    order = np.argsort(b[:, 0], kind="stable")
+    u0 = b[order, 0]
+    # The boxes starting (in u) between the start and the end of box order[k], after it.
+    stop = np.searchsorted(u0, b[order, 2], side="right")
+    count = np.maximum(stop - np.arange(1, len(b) + 1), 0)
+    if not count.any():
+        return []
+    first = np.repeat(np.arange(len(b)), count)
+    offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    i, j = order[first], order[first + 1 + offset]
+    meet = (b[i, 1] <= b[j, 3]) & (b[j, 1] <= b[i, 3])
+    i, j = i[meet], j[meet]
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    keep = np.lexsort((hi, lo))
+    return list(zip(lo[keep].tolist(), hi[keep].tolist()))
 
 
 def clip_halfplane(poly: np.ndarray, axis: int, value: float) -> np.ndarray:
