@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from .blobs import BlobFlag
 from .errors import DetectError
-from .sphere import _polygon_centroid, silhouette_ellipse
+from .sphere import _polygon_centroid, silhouette_shape
 
 #: columns of :attr:`DetectionScore.columns`, in the order ``detections_eval.csv`` has them.
 COLUMNS = ("frame", "camera", "tool", "marker", "blob", "u_true_px", "v_true_px", "u_sil_px", "v_sil_px",
@@ -100,17 +101,33 @@ def _cameras(cameras):
     if isinstance(cameras, Camera):
         return [(cameras, np.eye(3), np.zeros(3))]
     if isinstance(cameras, StereoRig):
-        out = []
-        for k, cam in enumerate(cameras.cameras()):
-            T = cameras.T_cam_cam1(k)
-            out.append((cam, np.asarray(T.R, float), np.asarray(T.t, float)))
-        return out
+        try:
+            return _rig_cameras(cameras)
+        except TypeError:  # an unhashable rig: no cache
+            return _rig_cameras.__wrapped__(cameras)
     raise DetectError(f"score: cameras must be a StereoRig or a Camera, got {type(cameras).__name__}")
+
+
+@lru_cache(maxsize=8)
+def _rig_cameras(rig):
+    # cached: building the rig's transforms costs more than scoring a frame
+    out = []
+    for k, cam in enumerate(rig.cameras()):
+        T = rig.T_cam_cam1(k)
+        R, t = np.array(T.R, float), np.array(T.t, float)
+        R.flags.writeable = t.flags.writeable = False
+        out.append((cam, R, t))
+    return out
 
 
 def silhouette_centres(camera, centre_cam_mm, radius_mm) -> tuple[np.ndarray, np.ndarray]:
     """Area centres (N, 2) px and areas (N,) px^2 of the silhouettes of spheres (camera frame,
-    mm) in ``camera``'s image, distortion included; NaN for spheres not wholly in front."""
+    mm) in ``camera``'s image, distortion included; NaN for spheres not wholly in front.
+
+    The ellipse comes from the closed forms of :mod:`tracksynth.detect.sphere` (centre
+    ``p_c / (1 - t^2)``, semi-axes ``a``, ``b``); without distortion its image is an ellipse with
+    that centre and ``fx fy`` times its area.
+    """
     C = np.asarray(centre_cam_mm, float).reshape(-1, 3)
     r = np.broadcast_to(np.asarray(radius_mm, float), (len(C),))
     uv = np.full((len(C), 2), np.nan)
@@ -118,12 +135,17 @@ def silhouette_centres(camera, centre_cam_mm, radius_mm) -> tuple[np.ndarray, np
     ok = np.isfinite(C).all(axis=1) & (C[:, 2] > r)
     if not ok.any():
         return uv, area
-    ell = silhouette_ellipse(C[ok], r[ok])
+    C, r = C[ok], r[ok]
+    z = C[:, 2]
+    t2 = (r / z) ** 2
+    pe = C[:, :2] / (z * (1.0 - t2))[:, None]
     if not camera.has_distortion:
-        uv[ok] = camera.normalised_to_pixels(ell.centre)
-        area[ok] = ell.area * camera.fx_px * camera.fy_px
+        zr = z * z - r * r
+        a_b = r * r * np.sqrt((C * C).sum(axis=1) - r * r) / zr ** 1.5  # a * b
+        uv[ok] = camera.normalised_to_pixels(pe)
+        area[ok] = np.pi * a_b * camera.fx_px * camera.fy_px
         return uv, area
-    poly = camera.normalised_to_pixels(ell.boundary(_BOUNDARY))
+    poly = camera.normalised_to_pixels(silhouette_shape(pe, t2).boundary(_BOUNDARY))
     g, a = _polygon_centroid(poly, with_area=True)
     g2, a2 = _polygon_centroid(poly[..., ::2, :], with_area=True)
     uv[ok] = (4.0 * g - g2) / 3.0  # the inscribed polygon's O(n^-2) term removed
@@ -188,17 +210,21 @@ def _match(gm, um, vm, gate2, gd, ud, vd) -> np.ndarray:
 
 
 def _stats(e: np.ndarray) -> dict:
-    """Trueness and precision of (n, 2) errors."""
+    """Trueness and precision of (n, 2) errors (plain arithmetic: called once per bin)."""
     n = len(e)
     if n == 0:
         return {"n": 0, "bias_px": [None, None], "rms_px": None, "precision_px": None, "p95_px": None}
-    bias = e.mean(axis=0)
-    length = np.hypot(e[:, 0], e[:, 1])
-    dev = e - bias
-    return {"n": int(n), "bias_px": [float(bias[0]), float(bias[1])],
-            "rms_px": float(np.sqrt(np.mean(length * length))),
-            "precision_px": float(np.sqrt(np.mean(np.sum(dev * dev, axis=1)))),
-            "p95_px": float(np.percentile(length, 95))}
+    x, y = e[:, 0], e[:, 1]
+    l2 = x * x + y * y
+    bx, by = float(x.sum()) / n, float(y.sum()) / n
+    ms = float(l2.sum()) / n
+    length = np.sort(np.sqrt(l2))
+    q = 0.95 * (n - 1)  # numpy's default (linear) percentile
+    lo = int(q)
+    p95 = float(length[lo]) if lo + 1 >= n else float(length[lo] + (q - lo) * (length[lo + 1] - length[lo]))
+    dx, dy = x - bx, y - by  # two passes: no cancellation when the bias dwarfs the scatter
+    return {"n": int(n), "bias_px": [bx, by], "rms_px": math.sqrt(ms),
+            "precision_px": math.sqrt(float((dx * dx + dy * dy).sum()) / n), "p95_px": p95}
 
 
 def _edge(x: float):
@@ -397,8 +423,9 @@ def score(detections, markers, cameras, *, gate_px: float | None = None, strays=
     cols = {k: v[order] for k, v in cols.items()}
 
     # --- the summary ------------------------------------------------------------------------
-    e_c = np.column_stack([u_det - mk["u_true"], v_det - mk["v_true"]])[hit]
-    e_s = np.column_stack([u_det - sil[:, 0], v_det - sil[:, 1]])[hit]
+    err_c = np.column_stack([u_det - mk["u_true"], v_det - mk["v_true"]])
+    err_s = np.column_stack([u_det - sil[:, 0], v_det - sil[:, 1]])
+    e_c, e_s = err_c[hit], err_s[hit]
     flags = det["flags"]
     n_fp, n_stray = nf, int(is_stray.sum())
     per = max(n_images, 1)
@@ -430,8 +457,7 @@ def score(detections, markers, cameras, *, gate_px: float | None = None, strays=
             h = hit & inb
             entry = {"lo": _edge(e[b]), "hi": _edge(e[b + 1]), "markers": n_b,
                      "detection_rate": float(h.sum() / n_b),
-                     "centre": _stats(np.column_stack([u_det - mk["u_true"], v_det - mk["v_true"]])[h]),
-                     "silhouette": _stats(np.column_stack([u_det - sil[:, 0], v_det - sil[:, 1]])[h])}
+                     "centre": _stats(err_c[h]), "silhouette": _stats(err_s[h])}
             if name == "r_centre":
                 entry["lo_px"], entry["hi_px"] = e[b] * half_diag, _edge(e[b + 1] * half_diag)
             out.append(entry)
