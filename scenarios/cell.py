@@ -1,0 +1,224 @@
+"""One sweep cell, in memory: render, detect, track, evaluate and predict one scenario.
+
+A cell is pure: :func:`run_cell` depends only on its task (plain data: the resolved scenario
+with its seed, the detector and tracker settings, the truth instant), never on the process,
+the order or a resume. A worker process keeps one renderer (one OpenGL context) for all the cells
+it runs.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+#: per-process renderer, kept between cells (a worker runs one cell at a time)
+_RENDERER = {}
+
+#: the measured columns of a row, in order (after cell, repeat, tool and the axes)
+METRICS = ("frames", "found", "tip_rms_mm", "tip_bias_mm", "tip_mean_x_mm", "tip_mean_y_mm", "tip_mean_z_mm",
+           "tip_std_mm", "tip_p95_mm", "tip_max_mm", "tip_pred_rms_mm", "tip_pred_timing_rms_mm",
+           "tip_pred_noise_rms_mm", "tip_resid_rms_mm", "pos_rms_mm", "rot_rms_deg", "fre_mean_mm",
+           "tip_crf_rms_mm", "tip_crf_bias_mm", "tip_crf_std_mm", "centroid_rms_px", "centroid_bias_px",
+           "blobs_per_image", "render_s", "detect_s", "track_s", "seconds")
+#: columns that are timings: everything else of a row is identical however the sweep ran
+TIMING_COLUMNS = ("render_s", "detect_s", "track_s", "seconds")
+
+
+def renderer(backend: str | None = None):
+    """This process's renderer, made on first use."""
+    r = _RENDERER.get("r")
+    if r is None:
+        from tracksynth.render.renderer import Renderer
+
+        r = _RENDERER["r"] = Renderer(backend)
+    return r
+
+
+def close_renderer() -> None:
+    r = _RENDERER.pop("r", None)
+    if r is not None:
+        r.close()
+
+
+def _stats(e: np.ndarray) -> dict:
+    """Trueness and precision of error vectors (n, 3): ISO 5725's bias and scatter, apart."""
+    nan = float("nan")
+    if not len(e):
+        return dict(rms=nan, bias=nan, mean=(nan, nan, nan), std=nan, p95=nan, max=nan)
+    m = e.mean(axis=0)
+    n = np.linalg.norm(e, axis=1)
+    return dict(rms=float(np.sqrt(np.mean(n ** 2))), bias=float(np.linalg.norm(m)), mean=tuple(float(x) for x in m),
+                std=float(np.sqrt(np.mean(np.sum((e - m) ** 2, axis=1)))), p95=float(np.percentile(n, 95)),
+                max=float(n.max()))
+
+
+def run_cell(task: dict) -> dict:
+    """Run one cell.
+
+    Parameters
+    ----------
+    task : dict
+        ``scenario`` (plain dict of a resolved Scenario, its ``frames`` and ``seed`` set),
+        ``detect`` (DetectorParams fields), ``track`` (TrackerSettings fields; ``calibration_error``
+        if the tracker's calibration differs from the truth), ``truth``, ``init_from_truth``,
+        ``gate_px`` (centroid matching), ``backend``.
+
+    Returns
+    -------
+    dict
+        ``rows``: one dict per tool with :data:`METRICS`; ``details``: per tool, the per-frame
+        arrays the experiments' analyses use (as lists).
+    """
+    from tracksynth.detect import DetectorParams, detect_blobs
+    from tracksynth.render.stream import render_stereo_frame
+    from tracksynth.scene import Scenario
+    from tracksynth.triangulate import Tracker, TrackerSettings
+
+    from .evaluate import COLUMNS as EV_COLUMNS, evaluate
+    from .prediction import centroid_residuals, predict_tool
+
+    t_start = time.perf_counter()
+    sc = Scenario.from_dict(task["scenario"])
+    params = DetectorParams().replace(**task.get("detect", {}))
+    track = dict(task.get("track", {}))
+    cal_err = track.pop("calibration_error", None)
+    settings = TrackerSettings(**track)
+    rig = sc.rig
+    if cal_err:
+        from tracksynth.triangulate.calibration_error import perturb_rig
+
+        rig = perturb_rig(rig, **cal_err)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # symmetric tools: continuity decides, as documented
+        tracker = Tracker(rig, sc.tools, settings)
+    cams = sc.rig.cameras()
+    r = renderer(task.get("backend"))
+    t_render = t_detect = t_track = 0.0
+    frames, results, truth_rows, dets = [], [], [], []
+    n_blobs = 0
+    for f in range(sc.frames):
+        t0 = time.perf_counter()
+        sf = render_stereo_frame(r, sc, f)
+        t1 = time.perf_counter()
+        b = [detect_blobs(sf.images[c], params, camera=cams[c]) for c in (0, 1)]
+        t2 = time.perf_counter()
+        if f == 0 and task.get("init_from_truth", True):
+            tracker.reset(sf.true_poses(0))
+        results.append(tracker.track(b[0], b[1]))
+        t3 = time.perf_counter()
+        t_render += t1 - t0
+        t_detect += t2 - t1
+        t_track += t3 - t2
+        for c in (0, 1):
+            truth_rows.append((c, f, sf.cameras[c].markers))
+            dets.append(b[c].uv)
+            n_blobs += len(b[c])
+        frames.append(sf)
+    truth = task.get("truth", "camera1")
+    reference = settings.reference
+    ev = evaluate(frames, results, scenario=sc, truth=truth, reference=reference)
+    resid = centroid_residuals(truth_rows, dets, task.get("gate_px", 2.0))
+    times = np.array([sf.t_capture_s for sf in frames])
+    col = {name: EV_COLUMNS.index(name) for name in EV_COLUMNS}
+    rows, details = [], {}
+    for ti in sc.tools:
+        name = ti.tool.name
+        evr = [row for row in ev.rows if row[1] == name]
+        found = np.array([bool(row[col["found"]]) for row in evr])
+        e = np.array([[row[col["tip_ex_mm"]], row[col["tip_ey_mm"]], row[col["tip_ez_mm"]]] for row in evr])
+        d_tip, cov_tip = predict_tool(sc, ti, times, truth, resid.cov)
+        s = _stats(e[found])
+        fv = found & np.all(np.isfinite(d_tip), axis=1)
+        pred_t = np.sum(d_tip[fv] ** 2, axis=1)
+        pred_n = np.trace(cov_tip[fv], axis1=1, axis2=2)
+        crf = np.full((len(frames), 3), np.nan)
+        if reference is not None and name != reference:
+            for k, res in enumerate(results):
+                p, q = res.tools[name], res.tools[reference]
+                if p.found and q.found:
+                    crf[k] = p.tip_crf_mm
+        own = [resid.per_marker[c].get((name, m), np.zeros((0, 2))) for c in (0, 1) for m in range(len(ti.tool.markers))]
+        res_all = np.concatenate(own) if own else np.zeros((0, 2))
+        means = [v.mean(axis=0) for v in own if len(v)]
+        marker_err = _marker_errors(ti, results, frames, truth, times)
+        rows.append({
+            "tool": name, "frames": len(frames), "found": int(found.sum()),
+            "tip_rms_mm": s["rms"], "tip_bias_mm": s["bias"], "tip_mean_x_mm": s["mean"][0],
+            "tip_mean_y_mm": s["mean"][1], "tip_mean_z_mm": s["mean"][2], "tip_std_mm": s["std"],
+            "tip_p95_mm": s["p95"], "tip_max_mm": s["max"],
+            "tip_pred_rms_mm": float(np.sqrt(np.mean(pred_t + pred_n))) if fv.any() else float("nan"),
+            "tip_pred_timing_rms_mm": float(np.sqrt(np.mean(pred_t))) if fv.any() else float("nan"),
+            "tip_pred_noise_rms_mm": float(np.sqrt(np.mean(pred_n))) if fv.any() else float("nan"),
+            "tip_resid_rms_mm": float(np.sqrt(np.mean(np.sum((e[fv] - d_tip[fv]) ** 2, axis=1)))) if fv.any() else float("nan"),
+            "pos_rms_mm": _rms([row[col["pos_err_mm"]] for row, ok in zip(evr, found) if ok]),
+            "rot_rms_deg": _rms([row[col["rot_err_deg"]] for row, ok in zip(evr, found) if ok]),
+            "fre_mean_mm": float(np.mean([row[col["fre_mm"]] for row, ok in zip(evr, found) if ok])) if found.any() else float("nan"),
+            **_crf_stats(crf, frames, sc, reference, name, truth),
+            "centroid_rms_px": float(np.sqrt(np.mean(np.sum(res_all ** 2, axis=1)))) if len(res_all) else float("nan"),
+            "centroid_bias_px": float(np.sqrt(np.mean(np.sum(np.square(means), axis=1)))) if means else float("nan"),
+            "blobs_per_image": n_blobs / (2.0 * len(frames)),
+        })
+        details[name] = {"tip_err": e.tolist(), "d_tip": d_tip.tolist(), "cov_tip": cov_tip.mean(axis=0).tolist(),
+                         "marker_err": marker_err.tolist(), "cov_uv": [c.tolist() for c in resid.cov],
+                         "tip_crf": crf.tolist()}
+    seconds = time.perf_counter() - t_start
+    for row in rows:
+        row.update(render_s=t_render, detect_s=t_detect, track_s=t_track, seconds=seconds)
+    return {"rows": rows, "details": details}
+
+
+def _rms(v) -> float:
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    return float(np.sqrt(np.mean(v ** 2))) if len(v) else float("nan")
+
+
+def _crf_stats(crf, frames, sc, reference, name, truth) -> dict:
+    """Tip-in-CRF error statistics: measured tip in the reference's frame minus the true one."""
+    nan = {"tip_crf_rms_mm": float("nan"), "tip_crf_bias_mm": float("nan"), "tip_crf_std_mm": float("nan")}
+    if reference is None or name == reference:
+        return nan
+    from .prediction import truth_time
+
+    tools = {ti.tool.name: ti for ti in sc.tools}
+    ti, ri = tools[name], tools[reference]
+    e = []
+    for k, sf in enumerate(frames):
+        if not np.all(np.isfinite(crf[k])):
+            continue
+        t = np.array([truth_time(*sf.t_capture_s, truth)])
+        R, p = (a[0] for a in ti.motion.poses(t))
+        Rr, pr = (a[0] for a in ri.motion.poses(t))
+        tip_true = Rr.T @ (R @ ti.tool.tip + p - pr)
+        e.append(crf[k] - tip_true)
+        crf[k] = crf[k] - tip_true  # details keep the error, not the position
+    s = _stats(np.array(e).reshape(-1, 3))
+    return {"tip_crf_rms_mm": s["rms"], "tip_crf_bias_mm": s["bias"], "tip_crf_std_mm": s["std"]}
+
+
+def _marker_errors(ti, results, frames, truth, times) -> np.ndarray:
+    """(F, M, 3): triangulated minus true position of each marker of the tool (camera 1, at the
+    truth instant), NaN where the tool or the marker was not found. Markers are matched to the
+    tool's points by proximity, so a symmetric tool's order does not matter."""
+    from .prediction import truth_time
+
+    M = len(ti.tool.markers)
+    out = np.full((len(frames), M, 3), np.nan)
+    tt = np.array([truth_time(a, b, truth) for a, b in times])
+    R, p = ti.motion.poses(tt)
+    for k, res in enumerate(results):
+        pose = res.tools[ti.tool.name]
+        if not pose.found:
+            continue
+        idx = pose.index[pose.index >= 0]
+        pts = res.points_mm[idx]
+        true = ti.tool.markers @ R[k].T + p[k]
+        if not len(pts):
+            continue
+        d = np.linalg.norm(true[:, None, :] - pts[None, :, :], axis=-1)
+        j = np.argmin(d, axis=1)
+        ok = d[np.arange(M), j] < 5.0  # mm: a marker a few mm off is a wrong match, not an error
+        out[k, ok] = pts[j[ok]] - true[ok]
+    return out

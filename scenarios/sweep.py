@@ -1,0 +1,851 @@
+"""Sweeps: experiments over any scenario, detector or tracker field, from pixels, on Dask.
+
+A sweep spec (TOML) names a base scenario and axes; every combination (``grid``), every column
+(``zip``) or a scrambled Sobol sample (``sobol``) of the axes is a *cell*, run ``repeats`` times
+with independent noise. Each (cell, repeat) renders, detects, tracks, evaluates and predicts in
+memory (:func:`tracksynth.scenarios.cell.run_cell`) in a worker process that keeps its renderer.
+
+::
+
+    name = "offset-speed"
+    base = "default"          # a built-in scenario, or a scenario file relative to this spec
+    frames = 20               # frames per cell (overrides the base)
+    repeats = 2               # independent noise seeds per cell
+    seed = 0
+    sampling = "grid"         # grid | zip | sobol (then samples = N and range = [lo, hi] axes)
+    truth = "camera1"         # camera1 | camera2 | midpoint
+    save_images = false       # also keep each cell's image set under DIR/images/
+    [set]                     # fixed values of every cell, dotted as the axes' fields
+    "detect.centroider" = "silhouette"
+    [[axes]]
+    field = "timing.camera2.trigger_offset_s"    # any scenario field; tools by name
+    values = [0.0, 0.002, 0.004]
+    [[axes]]
+    field = "tools.tool1.motion.velocity_mm_s"   # vectors whole, or one component: "...[0]"
+    values = [[200.0, 0.0, 0.0], [600.0, 0.0, 0.0]]
+
+Fields ``detect.*`` are :class:`~tracksynth.detect.DetectorParams` fields, ``track.*``
+:class:`~tracksynth.triangulate.TrackerSettings` fields (and ``track.calibration_error.*``);
+everything else is a scenario field (:mod:`tracksynth.scene.resolve`).
+
+Determinism: the seed of (cell, repeat) is drawn from ``SeedSequence(seed, spawn_key=(cell,
+repeat))``, and a cell's result depends only on its resolved task, so the table (every column but
+the timings) is the same for any number of workers, any scheduler, any order of completion, and
+after a resume. Each finished (cell, repeat) is written at once, atomically, to ``DIR/cells/``
+under a hash of its task; ``--resume`` runs only what is missing.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tracksynth.scene import ScenarioError, TracksynthError
+
+SAMPLINGS = ("grid", "zip", "sobol")
+SCHEDULERS = ("local", "none")
+FORMAT = "tracksynth-sweep/1"
+_COMPONENT = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+class SweepError(TracksynthError):
+    """A sweep spec, its output folder or its run cannot go on as asked."""
+
+
+# --- the spec --------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept field: ``values`` (grid, zip, or sobol as a choice) or ``range = [lo, hi]`` (sobol)."""
+
+    field: str
+    values: tuple | None = None
+    range: tuple | None = None
+    label: str | None = None
+
+    @property
+    def name(self) -> str:
+        return self.label or self.field
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A resolved sweep: the base scenario in plain form and everything that makes the cells."""
+
+    name: str
+    base: str
+    base_plain: dict
+    axes: tuple
+    frames: int | None = None
+    repeats: int = 1
+    seed: int = 0
+    sampling: str = "grid"
+    samples: int = 0
+    truth: str = "camera1"
+    save_images: bool = False
+    init_from_truth: bool = True
+    gate_px: float = 2.0
+    fixed: dict = field(default_factory=dict)
+    experiment: str | None = None
+
+    def to_dict(self) -> dict:
+        d = {"name": self.name, "base": self.base, "frames": self.frames, "repeats": self.repeats, "seed": self.seed,
+             "sampling": self.sampling, "samples": self.samples, "truth": self.truth,
+             "save_images": self.save_images, "init_from_truth": self.init_from_truth, "gate_px": self.gate_px,
+             "experiment": self.experiment, "set": self.fixed,
+             "axes": [{k: v for k, v in (("field", a.field), ("values", _plain(a.values)), ("range", _plain(a.range)),
+                                         ("label", a.label)) if v is not None} for a in self.axes],
+             "scenario": self.base_plain}
+        return {k: v for k, v in d.items() if v is not None}
+
+    def to_toml(self) -> str:
+        import tomli_w
+
+        from tracksynth.scene.scenario import _compact_arrays
+
+        return _compact_arrays(tomli_w.dumps(_tomlable(self.to_dict())))
+
+
+def _plain(v):
+    if v is None:
+        return None
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _tomlable(d):
+    """TOML has no null: drop Nones (they are the defaults)."""
+    if isinstance(d, dict):
+        return {k: _tomlable(v) for k, v in d.items() if v is not None}
+    if isinstance(d, list):
+        return [_tomlable(v) for v in d]
+    return d
+
+
+SPEC_KEYS = ("name", "base", "frames", "repeats", "seed", "sampling", "samples", "truth", "save_images",
+             "init_from_truth", "gate_px", "set", "axes", "experiment", "scenario")
+
+
+def load_spec(source, *, quick: bool = False) -> SweepSpec:
+    """A sweep spec from a TOML file, a built-in experiment's name, a dict or a SweepSpec.
+
+    Every axis is checked here, before any cell runs: an unknown field, a value of the wrong type
+    or out of range, an empty axis or zip axes of different lengths end in one SweepError naming
+    the axis and the field.
+    """
+    if isinstance(source, SweepSpec):
+        spec = source
+    elif isinstance(source, dict):
+        spec = _from_dict(source, None)
+    else:
+        text = str(source)
+        p = Path(text)
+        from .experiments import EXPERIMENTS
+
+        if text in EXPERIMENTS and not p.is_file():
+            spec = EXPERIMENTS[text].spec(quick=quick)
+        elif not p.is_file():
+            raise SweepError(f"{text}: no such sweep spec, and not a built-in experiment "
+                             f"({', '.join(EXPERIMENTS)})")
+        else:
+            try:
+                import tomllib
+            except ModuleNotFoundError:  # Python 3.10
+                import tomli as tomllib
+            try:
+                data = tomllib.loads(p.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError) as exc:
+                raise SweepError(f"{p}: cannot read ({exc})") from None
+            except tomllib.TOMLDecodeError as exc:
+                raise SweepError(f"{p}: not valid TOML: {exc}") from None
+            try:
+                spec = _from_dict(data, p)
+            except SweepError as exc:
+                raise SweepError(f"{p}: {exc}") from None
+    cells(spec)  # validates every axis and cell
+    return spec
+
+
+def _from_dict(data: dict, path: Path | None) -> SweepSpec:
+    from tracksynth.scene.resolve import builtin_names, builtin_scenario, read_plain, resolve_plain
+
+    from .evaluate import TRUTHS
+
+    if not isinstance(data, dict):
+        raise SweepError("a sweep spec must be a table")
+    unknown = sorted(set(data) - set(SPEC_KEYS))
+    if unknown:
+        raise SweepError(f"{unknown[0]} is not a sweep spec key (keys: {', '.join(SPEC_KEYS[:-1])})")
+    name = data.get("name", path.stem if path else "sweep")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+        raise SweepError(f"name must be letters, digits, '-', '_' or '.', got {name!r}")
+    base = data.get("base", "default")
+    try:
+        if "scenario" in data:  # a resolved sweep.toml carries its scenario whole
+            base_plain = resolve_plain(data["scenario"], path)
+        elif not isinstance(base, str):
+            raise SweepError(f"base must be a built-in scenario or a scenario file, got {base!r}")
+        elif base in builtin_names() and not (path and (path.parent / base).is_file()):
+            base_plain = builtin_scenario(base).to_dict()
+        else:
+            base_plain = read_plain((path.parent if path else Path.cwd()) / base)
+    except ScenarioError as exc:
+        raise SweepError(f"base: {exc}") from None
+
+    def integer(key, default, lo, hi=None):
+        v = data.get(key, default)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+            raise SweepError(f"{key} must be an integer >= {lo}" + (f" and <= {hi}" if hi else "") + f", got {v!r}")
+        return v
+
+    frames = integer("frames", None, 1, 10_000_000)
+    repeats = integer("repeats", 1, 1, 100_000)
+    seed = integer("seed", 0, 0, 2 ** 63 - 1)
+    samples = integer("samples", 0, 0, 10_000_000)
+    sampling = data.get("sampling", "grid")
+    if sampling not in SAMPLINGS:
+        raise SweepError(f"sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
+    if sampling == "sobol" and not samples:
+        raise SweepError("sampling = \"sobol\" needs samples = N (a power of two keeps the sample balanced)")
+    truth = data.get("truth", "camera1")
+    if truth not in TRUTHS:
+        raise SweepError(f"truth must be one of {', '.join(TRUTHS)}, got {truth!r}")
+    flags = {}
+    for key, default in (("save_images", False), ("init_from_truth", True)):
+        v = data.get(key, default)
+        if not isinstance(v, bool):
+            raise SweepError(f"{key} must be true or false, got {v!r}")
+        flags[key] = v
+    gate = data.get("gate_px", 2.0)
+    if isinstance(gate, bool) or not isinstance(gate, (int, float)) or not gate > 0:
+        raise SweepError(f"gate_px must be a number > 0, got {gate!r}")
+    fixed = data.get("set", {})
+    if not isinstance(fixed, dict):
+        raise SweepError("set must be a table of dotted fields and values")
+    axes_in = data.get("axes", [])
+    if not isinstance(axes_in, list):
+        raise SweepError("axes must be an array of tables ([[axes]])")
+    axes = []
+    for i, a in enumerate(axes_in):
+        where = f"axes[{i}]"
+        if not isinstance(a, dict) or "field" not in a:
+            raise SweepError(f"{where} must be a table with a field")
+        extra = sorted(set(a) - {"field", "values", "range", "label"})
+        if extra:
+            raise SweepError(f"{where} ({a['field']}): {extra[0]} is not an axis key (field, values, range, label)")
+        f = a["field"]
+        if not isinstance(f, str) or not f:
+            raise SweepError(f"{where}: field must be a dotted field name, got {f!r}")
+        values, rng = a.get("values"), a.get("range")
+        if (values is None) == (rng is None):
+            raise SweepError(f"{where} ({f}): give values = [...] or, with sampling = \"sobol\", range = [lo, hi]")
+        if values is not None and (not isinstance(values, list) or not values):
+            raise SweepError(f"{where} ({f}): values must be a non-empty array")
+        if rng is not None:
+            if sampling != "sobol":
+                raise SweepError(f"{where} ({f}): range = [lo, hi] needs sampling = \"sobol\"")
+            if not isinstance(rng, list) or len(rng) != 2:
+                raise SweepError(f"{where} ({f}): range must be [lo, hi]")
+            lo, hi = (np.asarray(x, float) if _numeric(x) else None for x in rng)
+            if lo is None or hi is None or lo.shape != hi.shape or not np.all(hi >= lo):
+                raise SweepError(f"{where} ({f}): range must be [lo, hi] of numbers or equal-length vectors with lo <= hi")
+        label = a.get("label")
+        axes.append(Axis(f, tuple(values) if values is not None else None, tuple(rng) if rng is not None else None,
+                         label if isinstance(label, str) else None))
+    names = [a.field for a in axes]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise SweepError(f"axis {dup} is given twice")
+    if sampling == "zip" and len({len(a.values) for a in axes}) > 1:
+        lens = ", ".join(f"{a.field}: {len(a.values)}" for a in axes)
+        raise SweepError(f"zip axes must have the same number of values ({lens})")
+    experiment = data.get("experiment")
+    return SweepSpec(name=name, base=base if isinstance(base, str) else "scenario", base_plain=base_plain,
+                     axes=tuple(axes), frames=frames, repeats=repeats, seed=seed, sampling=sampling, samples=samples,
+                     truth=truth, gate_px=float(gate), fixed=dict(fixed), experiment=experiment, **flags)
+
+
+def _numeric(x) -> bool:
+    try:
+        a = np.asarray(x, float)
+    except (TypeError, ValueError):
+        return False
+    return a.ndim <= 1 and np.all(np.isfinite(a))
+
+
+# --- cells -----------------------------------------------------------------------------------
+
+def cell_values(spec: SweepSpec) -> list[dict]:
+    """The axis values of every cell, in cell order: ``[{field: value, ...}, ...]``."""
+    axes = spec.axes
+    if not axes:
+        return [{}]
+    if spec.sampling == "grid":
+        import itertools
+
+        return [dict(zip((a.field for a in axes), combo)) for combo in itertools.product(*(a.values for a in axes))]
+    if spec.sampling == "zip":
+        return [{a.field: a.values[i] for a in axes} for i in range(len(axes[0].values))]
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(d=len(axes), scramble=True, seed=np.random.default_rng(np.random.SeedSequence(spec.seed))).random(
+        spec.samples)
+    out = []
+    for row in u:
+        cell = {}
+        for a, x in zip(axes, row):
+            if a.values is not None:
+                cell[a.field] = a.values[min(int(x * len(a.values)), len(a.values) - 1)]
+            else:
+                lo, hi = (np.asarray(v, float) for v in a.range)
+                v = lo + x * (hi - lo)
+                cell[a.field] = float(v) if v.ndim == 0 else [float(c) for c in v]
+        out.append(cell)
+    return out
+
+
+def _split(fields: dict) -> tuple[dict, dict, dict]:
+    """Dotted fields -> (scenario overrides, detector fields, tracker fields)."""
+    scen, det, trk = {}, {}, {}
+    for k, v in fields.items():
+        if k.startswith("detect."):
+            det[k[len("detect."):]] = v
+        elif k.startswith("track."):
+            trk[k[len("track."):]] = v
+        else:
+            scen[k] = v
+    return scen, det, trk
+
+
+def _set_components(plain: dict, overrides: dict) -> dict:
+    """Overrides of one vector component (``field[i]``) become whole-vector overrides."""
+    from tracksynth.scene.resolve import apply_overrides
+
+    whole, parts = {}, {}
+    for k, v in overrides.items():
+        m = _COMPONENT.match(k)
+        if m:
+            parts.setdefault(m.group(1), {})[int(m.group(2))] = v
+        else:
+            whole[k] = v
+    out = apply_overrides(plain, whole) if whole else copy.deepcopy(plain)
+    for k, comps in parts.items():
+        node = out
+        keys = k.split(".")
+        for part in keys[:-1]:
+            from tracksynth.scene.resolve import _child
+
+            node = _child(node, part, part, k, create=False)
+        cur = node.get(keys[-1]) if isinstance(node, dict) else None
+        if not isinstance(cur, list):
+            raise ScenarioError(f"{k} is not a vector field")
+        cur = list(cur)
+        for i, v in comps.items():
+            if i >= len(cur):
+                raise ScenarioError(f"{k}[{i}]: the vector has {len(cur)} components")
+            cur[i] = v
+        out = apply_overrides(out, {k: cur})
+    return out
+
+
+def _track_fields(trk: dict) -> dict:
+    """Tracker settings with ``calibration_error.*`` gathered into one table."""
+    out, cal = {}, {}
+    for k, v in trk.items():
+        if k.startswith("calibration_error."):
+            cal[k[len("calibration_error."):]] = v
+        else:
+            out[k] = v
+    if cal:
+        out["calibration_error"] = cal
+    return out
+
+
+def cell_seed(spec: SweepSpec, cell: int, repeat: int) -> int:
+    """The scenario seed of (cell, repeat): from SeedSequence(seed, spawn_key=(cell, repeat))."""
+    state = np.random.SeedSequence(spec.seed, spawn_key=(cell, repeat)).generate_state(1, np.uint64)[0]
+    return int(state >> np.uint64(1))  # a scenario seed is below 2**63
+
+
+@dataclass(frozen=True)
+class Task:
+    cell: int
+    repeat: int
+    values: dict
+    task: dict
+    key: str
+
+
+def cells(spec: SweepSpec) -> list[Task]:
+    """Every (cell, repeat) of the spec, resolved and validated."""
+    from tracksynth.detect import DetectError, DetectorParams
+    from tracksynth.scene import Scenario
+    from tracksynth.triangulate import TrackError, TrackerSettings
+
+    values = cell_values(spec)
+    base_fields = {"frames": spec.frames} if spec.frames else {}
+    fixed_scen, fixed_det, fixed_trk = _split(spec.fixed)
+    tasks = []
+    checked: set = set()
+    for i, cv in enumerate(values):
+        scen, det, trk = _split(cv)
+        scen = {**base_fields, **fixed_scen, **scen}
+        det = {**fixed_det, **det}
+        trk = _track_fields({**fixed_trk, **trk})
+        # say which axis is at fault: check each (axis, value) once, alone on the base
+        for f, v in cv.items():
+            key = (f, json.dumps(_plain(v), sort_keys=True))
+            if key in checked:
+                continue
+            checked.add(key)
+            _check_one(spec, f, v)
+        try:
+            plain = _set_components(spec.base_plain, scen)
+            sc = Scenario.from_dict(plain)
+            det_params = DetectorParams().replace(**det)
+            trk_cal = dict(trk)
+            cal = trk_cal.pop("calibration_error", None)
+            TrackerSettings(**trk_cal)
+            if cal:
+                _check_calibration_error(cal)
+        except (ScenarioError, DetectError, TrackError, TypeError) as exc:
+            raise SweepError(f"cell {i} ({_describe(cv)}): {exc}") from None
+        if not sc.tools:
+            raise SweepError(f"cell {i} ({_describe(cv)}): the scenario has no tools to track")
+        for r in range(spec.repeats):
+            sc_r = sc.replace(seed=cell_seed(spec, i, r))
+            task = {"scenario": sc_r.to_dict(), "detect": {k: getattr(det_params, k) for k in det},
+                    "track": trk, "truth": spec.truth, "init_from_truth": spec.init_from_truth,
+                    "gate_px": spec.gate_px}
+            key = hashlib.sha256(json.dumps(_plain_json(task), sort_keys=True).encode()).hexdigest()[:20]
+            tasks.append(Task(i, r, cv, task, key))
+    return tasks
+
+
+def _plain_json(o):
+    if isinstance(o, dict):
+        return {str(k): _plain_json(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_plain_json(v) for v in o]
+    if isinstance(o, np.generic):
+        return o.item()
+    return o
+
+
+def _check_one(spec: SweepSpec, f: str, v) -> None:
+    from tracksynth.detect import DetectError, DetectorParams
+    from tracksynth.scene import Scenario
+    from tracksynth.triangulate import TrackError, TrackerSettings
+
+    where = f"axis {f}"
+    try:
+        if f.startswith("detect."):
+            name = f[len("detect."):]
+            if name not in DetectorParams.field_names():
+                raise SweepError(f"{where}: {name} is not a detector parameter "
+                                 f"(detect.{', detect.'.join(DetectorParams.field_names())})")
+            DetectorParams().replace(**{name: v})
+        elif f.startswith("track.calibration_error."):
+            _check_calibration_error({f[len("track.calibration_error."):]: v})
+        elif f.startswith("track."):
+            import dataclasses
+
+            name = f[len("track."):]
+            names = [x.name for x in dataclasses.fields(TrackerSettings)]
+            if name not in names:
+                raise SweepError(f"{where}: {name} is not a tracker setting (track.{', track.'.join(names)}, "
+                                 f"track.calibration_error.*)")
+            TrackerSettings(**{name: v})
+        else:
+            Scenario.from_dict(_set_components(spec.base_plain, {f: v}))
+    except SweepError:
+        raise
+    except (ScenarioError, DetectError, TrackError, TypeError) as exc:
+        raise SweepError(f"{where}, value {json.dumps(_plain(v))}: {exc}") from None
+
+
+def _check_calibration_error(cal: dict) -> None:
+    try:
+        from tracksynth.triangulate.calibration_error import CALIBRATION_ERROR_FIELDS
+    except ImportError:
+        raise SweepError("track.calibration_error.* needs tracksynth.triangulate.calibration_error") from None
+    bad = sorted(set(cal) - set(CALIBRATION_ERROR_FIELDS))
+    if bad:
+        raise SweepError(f"track.calibration_error.{bad[0]} is not a calibration error field "
+                         f"({', '.join(CALIBRATION_ERROR_FIELDS)})")
+
+
+def _describe(cv: dict) -> str:
+    return ", ".join(f"{k} = {json.dumps(_plain(v))}" for k, v in cv.items()) or "no axes"
+
+
+# --- running ---------------------------------------------------------------------------------
+
+def _task_entry(payload: dict) -> dict:
+    """What a worker runs: one (cell, repeat)."""
+    from .cell import run_cell
+
+    return run_cell(payload)
+
+
+def _results_frame(spec: SweepSpec, done: dict):
+    """The results table: one row per (cell, repeat, tool), axes as columns (vectors split)."""
+    import pandas as pd
+
+    from .cell import METRICS
+
+    rows = []
+    for t in sorted(done.values(), key=lambda d: (d["cell"], d["repeat"])):
+        axes = {}
+        for a in spec.axes:
+            v = t["values"][a.field]
+            if isinstance(v, list):
+                for k, c in enumerate(v):
+                    axes[f"{a.field}[{k}]"] = c
+            else:
+                axes[a.field] = v
+        for r in t["result"]["rows"]:
+            rows.append({"cell": t["cell"], "repeat": t["repeat"], "tool": r["tool"], **axes,
+                         **{m: r[m] for m in METRICS}})
+    cols = ["cell", "repeat", "tool"] + [c for c in (rows[0] if rows else {}) if c not in ("cell", "repeat", "tool")
+                                         and c not in METRICS] + list(METRICS)
+    df = pd.DataFrame(rows, columns=cols)
+    return df
+
+
+@dataclass
+class SweepRun:
+    """What :func:`run` leaves: the table, the folder and the per-(cell, repeat) details."""
+
+    table: object
+    out: Path | None
+    details: dict
+    spec: SweepSpec
+    seconds: float
+    ran: int
+    reused: int
+    workers: int
+    scheduler: str
+    dashboard: str | None = None
+
+
+def run(spec_or_path, out=None, workers: int | None = None, scheduler: str = "local", *, resume: bool = False,
+        overwrite: bool = False, quick: bool = False, progress: bool = True, retries: int = 2):
+    """Run a sweep and return its results table.
+
+    Parameters
+    ----------
+    spec_or_path : path, str, dict or SweepSpec
+        A sweep spec TOML, a built-in experiment's name (``tracksynth list``), or the spec.
+    out : path, optional
+        Output folder: ``results.parquet``, ``results.csv``, ``sweep.toml``, ``manifest.json``,
+        ``report.md`` with plots, and ``cells/`` (one file per finished cell and repeat). Without
+        it the sweep runs in memory only.
+    workers : int, optional
+        Worker processes of the local cluster (default: the cores, at most the cells).
+    scheduler : {"local", "none"} or "tcp://HOST:PORT"
+        ``local`` starts a Dask LocalCluster; ``none`` runs in this process (for debugging); an
+        address submits to a running dask-distributed scheduler.
+    resume : bool
+        Run only the cells missing from ``out/cells/`` (the spec must be the same).
+    overwrite : bool
+        Replace an existing sweep folder in ``out``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (cell, repeat, tool).
+    """
+    return run_sweep(spec_or_path, out, workers, scheduler, resume=resume, overwrite=overwrite, quick=quick,
+                     progress=progress, retries=retries).table
+
+
+def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str = "local", *, resume: bool = False,
+              overwrite: bool = False, quick: bool = False, progress: bool = True, retries: int = 2) -> SweepRun:
+    """:func:`run`, returning everything (table, details, timings) as a :class:`SweepRun`."""
+    t0 = time.perf_counter()
+    spec = load_spec(spec_or_path, quick=quick)
+    if not (scheduler in SCHEDULERS or (isinstance(scheduler, str) and scheduler.startswith("tcp://"))):
+        raise SweepError(f"scheduler must be local, none or tcp://HOST:PORT, got {scheduler!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SweepError(f"workers must be an integer >= 1, got {workers!r}")
+    if resume and overwrite:
+        raise SweepError("--resume and --overwrite contradict each other: choose one")
+    tasks = cells(spec)
+    folder = _SweepFolder(out, spec, resume=resume, overwrite=overwrite) if out is not None else None
+    try:
+        done = folder.finished(tasks) if folder else {}
+        todo = [t for t in tasks if t.key not in done]
+        n_workers = _workers(workers, len(todo))
+        reused = len(tasks) - len(todo)
+        dashboard = None
+        bar = _progress(len(tasks), reused, progress)
+        try:
+            def finish(t: Task, result: dict):
+                entry = {"cell": t.cell, "repeat": t.repeat, "key": t.key, "values": _plain_json(t.values),
+                         "result": result}
+                if folder:
+                    folder.write_cell(entry)
+                done[t.key] = entry
+                bar.update(1)
+
+            if todo and scheduler == "none":
+                from .cell import close_renderer
+
+                try:
+                    for t in todo:
+                        finish(t, _task_entry(t.task))
+                finally:
+                    close_renderer()
+            elif todo:
+                dashboard = _run_dask(todo, finish, scheduler, n_workers, retries, bar)
+        finally:
+            bar.close()
+        table = _results_frame(spec, {t.key: done[t.key] for t in tasks})
+        details = {(done[t.key]["cell"], done[t.key]["repeat"]): done[t.key]["result"]["details"] for t in tasks}
+        seconds = time.perf_counter() - t0
+        result = SweepRun(table, None, details, spec, seconds, len(todo), reused,
+                          (1 if scheduler == "none" else n_workers) if todo else 0,
+                          scheduler, dashboard)
+        if folder:
+            result.out = folder.finish(result)
+        return result
+    finally:
+        if folder:
+            folder.release()
+
+
+def _workers(workers: int | None, n_tasks: int) -> int:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(workers or cores, max(n_tasks, 1)))
+
+
+def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, bar) -> str | None:
+    """Submit every task as a Dask future and finish them as they complete; returns the
+    dashboard address when there is one."""
+    import logging
+
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    with dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
+                          "distributed.scheduler.allowed-failures": max(3, retries + 1)}):
+        if scheduler == "local":
+            for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker",
+                         "distributed.core", "distributed.http.proxy"):
+                logging.getLogger(name).setLevel(logging.ERROR)
+            try:
+                import bokeh  # noqa: F401  the dashboard needs it
+
+                dash = ":0"
+            except ImportError:
+                dash = None
+            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=dash, memory_limit=0, silence_logs=logging.ERROR)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout=10)
+            except (OSError, TimeoutError) as exc:
+                raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        try:
+            link = None
+            try:
+                link = client.dashboard_link if (cluster is None or cluster.dashboard_link) else None
+            except Exception:  # no dashboard
+                link = None
+            if link:
+                bar.note(f"dashboard: {link}")
+            by_future = {}
+            for t in todo:
+                fut = client.submit(_task_entry, t.task, key=f"cell-{t.cell}-{t.repeat}-{t.key}", pure=False,
+                                    retries=retries)
+                by_future[fut] = t
+            for fut in as_completed(list(by_future)):
+                t = by_future[fut]
+                try:
+                    result = fut.result()
+                except TracksynthError as exc:
+                    raise SweepError(f"cell {t.cell} ({_describe(t.values)}), repeat {t.repeat}: {exc}") from None
+                except Exception as exc:
+                    from distributed.scheduler import KilledWorker
+
+                    if isinstance(exc, KilledWorker):
+                        raise SweepError(f"cell {t.cell} ({_describe(t.values)}) killed its worker again and "
+                                         f"again; finished cells are kept, run with --resume") from None
+                    raise
+                finish(t, result)
+                fut.release()
+            return link
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+class _progress:
+    """A tqdm bar on a terminal, else a line every few seconds (no carriage returns in logs)."""
+
+    def __init__(self, total: int, done: int, enabled: bool):
+        from .progress import Progress
+
+        self._p = Progress(total, "cells", "sweep", initial=done, enabled=enabled)
+
+    def update(self, n: int):
+        self._p.update(n)
+
+    def note(self, text: str):
+        self._p.note(text)
+
+    def close(self):
+        self._p.close()
+
+
+# --- the output folder -----------------------------------------------------------------------
+
+class _SweepFolder:
+    """``DIR`` of a sweep: locked while the sweep runs; ``cells/`` written as cells finish."""
+
+    def __init__(self, out, spec: SweepSpec, *, resume: bool, overwrite: bool):
+        from tracksynth.render.output import OUTPUT_MARK, MARK_TEXT, OutputLock, write_bytes_atomic
+
+        self.out = Path(out).expanduser().resolve()
+        self.spec = spec
+        self._write = write_bytes_atomic
+        if self.out.exists() and not self.out.is_dir():
+            raise SweepError(f"{self.out} exists and is not a folder")
+        if not self.out.parent.is_dir():
+            try:
+                self.out.parent.mkdir(parents=True)
+            except OSError as exc:
+                raise SweepError(f"cannot create {self.out.parent}: {exc.strerror}") from None
+        self.lock = OutputLock(self.out).acquire()
+        try:
+            self._prepare(resume, overwrite, OUTPUT_MARK, MARK_TEXT)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _prepare(self, resume, overwrite, mark, mark_text):
+        out = self.out
+        spec_text = self.spec.to_toml()
+        nonempty = out.is_dir() and any(out.iterdir())
+        if nonempty and not (out / mark).is_file():
+            raise SweepError(f"output folder {out} is not empty and was not made by tracksynth; "
+                             f"refusing to write into it, even with --overwrite or --resume")
+        if resume:
+            if not nonempty or not (out / "sweep.toml").is_file():
+                raise SweepError(f"--resume: {out} holds no sweep to resume")
+            old = _from_dict(_read_toml(out / "sweep.toml"), out / "sweep.toml")
+            diff = _spec_diff(old, self.spec)
+            if diff:
+                raise SweepError(f"--resume: the spec changed since {out} was started ({diff}); "
+                                 f"use another --out, or --overwrite to start again")
+        elif nonempty:
+            if not overwrite:
+                raise SweepError(f"output folder {out} is not empty; use --resume to finish it or "
+                                 f"--overwrite to replace it")
+            cwd = Path.cwd().resolve()
+            if out == cwd or out in cwd.parents:
+                raise SweepError(f"refusing to replace {out}: it is the working folder or holds it")
+            import shutil
+
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+            shutil.rmtree(old, ignore_errors=True)
+        (out / "cells").mkdir(parents=True, exist_ok=True)
+        if not (out / mark).is_file():
+            self._write(out / mark, mark_text.encode())
+        self._write(out / "sweep.toml", spec_text.encode())
+
+    def finished(self, tasks: list) -> dict:
+        """Entries already in ``cells/`` whose key is one of ``tasks``'."""
+        keys = {t.key for t in tasks}
+        done = {}
+        for p in (self.out / "cells").glob("*.json"):
+            key = p.stem.rsplit("-", 1)[-1]
+            if key not in keys:
+                continue
+            try:
+                entry = json.loads(p.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue  # a cell file is written atomically; anything else is not ours: run it again
+            if entry.get("key") == key:
+                done[key] = entry
+        return done
+
+    def write_cell(self, entry: dict) -> None:
+        name = f"{entry['cell']:06d}-{entry['repeat']:03d}-{entry['key']}.json"
+        self._write(self.out / "cells" / name, json.dumps(entry, allow_nan=True).encode())
+
+    def finish(self, result: SweepRun) -> Path:
+        from tracksynth.render.imageset import package_versions
+
+        from .sweep_report import write_report
+
+        out = self.out
+        table = result.table
+        buf = table.to_csv(index=False, float_format=None, lineterminator="\n").encode()
+        self._write(out / "results.csv", buf)
+        import io
+
+        pq = io.BytesIO()
+        table.to_parquet(pq, index=False)
+        self._write(out / "results.parquet", pq.getvalue())
+        report_files = write_report(result, out, self._write)
+        manifest = {"format": FORMAT, "name": result.spec.name, "seed": result.spec.seed,
+                    "cells": int(table["cell"].nunique()) if len(table) else 0, "repeats": result.spec.repeats,
+                    "rows": len(table), "ran": result.ran, "reused": result.reused, "workers": result.workers,
+                    "scheduler": result.scheduler, "seconds": result.seconds, "versions": package_versions(),
+                    "files": sorted(["results.csv", "results.parquet", "sweep.toml", *report_files])}
+        self._write(out / "manifest.json", (json.dumps(manifest, indent=2) + "\n").encode())
+        return out
+
+    def release(self):
+        self.lock.release()
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        import tomllib
+    except ModuleNotFoundError:
+        import tomli as tomllib
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SweepError(f"{path}: cannot read the sweep it holds ({exc})") from None
+
+
+def _spec_diff(old: SweepSpec, new: SweepSpec) -> str:
+    """What differs between two resolved specs, named by key (first few)."""
+    a, b = _plain_json(old.to_dict()), _plain_json(new.to_dict())
+    diffs = []
+
+    def walk(x, y, where):
+        if isinstance(x, dict) and isinstance(y, dict):
+            for k in sorted(set(x) | set(y)):
+                walk(x.get(k), y.get(k), f"{where}.{k}" if where else k)
+        elif isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+            for i, (u, v) in enumerate(zip(x, y)):
+                walk(u, v, f"{where}[{i}]")
+        elif x != y and not (isinstance(x, float) and isinstance(y, float) and math.isclose(x, y, rel_tol=0, abs_tol=0)):
+            diffs.append(f"{where}: {json.dumps(x)} -> {json.dumps(y)}")
+
+    walk(a, b, "")
+    return "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")

@@ -1,0 +1,191 @@
+"""``report.md`` of a sweep, with its plots: measured against predicted, a line over one axis, a
+heatmap over two, the cells where tools were not found, and the experiment's own section."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+#: colour-blind-safe cycle (matplotlib's tableau-colorblind10)
+STYLE = "tableau-colorblind10"
+
+
+def axis_scalar(values) -> tuple[np.ndarray, str]:
+    """Numbers to plot an axis against: scalars as they are, vectors by their length."""
+    out, how = [], ""
+    for v in values:
+        if isinstance(v, (list, tuple)):
+            out.append(float(np.linalg.norm(np.asarray(v, float))))
+            how = "|{}|"
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out.append(float(v))
+        else:
+            return np.array([]), "text"
+    return np.array(out), how or "{}"
+
+
+def cell_table(result):
+    """Per (cell, tool): the axis values and the means over repeats."""
+    import pandas as pd
+
+    t = result.table
+    if not len(t):
+        return t
+    keys = ["cell", "tool"]
+    num = [c for c in ("tip_rms_mm", "tip_pred_rms_mm", "tip_bias_mm", "tip_std_mm", "found", "frames",
+                       "centroid_rms_px", "centroid_bias_px", "seconds") if c in t]
+    g = t.groupby(keys, sort=True)
+    out = g[num].mean().reset_index()
+    # RMS over repeats is the RMS of the pooled frames (equal frame counts)
+    out["tip_rms_mm"] = np.sqrt(g["tip_rms_mm"].apply(lambda s: np.mean(np.square(s)))).to_numpy()
+    out["tip_pred_rms_mm"] = np.sqrt(g["tip_pred_rms_mm"].apply(lambda s: np.mean(np.square(s)))).to_numpy()
+    cv = _cell_values(result)
+    for a in result.spec.axes:
+        out[a.field] = [cv[c][a.field] for c in out["cell"]]
+    return out
+
+
+def _cell_values(result) -> dict:
+    from .sweep import cell_values
+
+    return dict(enumerate(cell_values(result.spec)))
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def write_report(result, out, write) -> list[str]:
+    """Write ``report.md`` and its plots into ``out`` with ``write(path, bytes)``; returns the
+    file names written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    spec = result.spec
+    t = result.table
+    files = []
+    ct = cell_table(result)
+    lines = [f"# Sweep `{spec.name}`", "",
+             f"Base scenario `{spec.base}`; {ct['cell'].nunique() if len(ct) else 0} cells x {spec.repeats} "
+             f"repeat{'s' if spec.repeats > 1 else ''} ({spec.sampling}), {_frames(t)} frames each, seed {spec.seed}, "
+             f"truth at {spec.truth}. Ran {result.ran} (cell, repeat) tasks and reused {result.reused} in "
+             f"{result.seconds:.1f} s on {result.workers or 'no'} worker{'s' if result.workers != 1 else ''} "
+             f"(scheduler {result.scheduler}).", "",
+             "Every cell is rendered, detected, tracked and evaluated from pixels; the prediction is first "
+             "order: the tools' movement between the two exposures through the triangulation Jacobian and "
+             "the registration, plus the measured centroid scatter propagated to the tip. Trueness (the "
+             "length of the mean tip error, `bias`) and precision (the RMS about it, `std`) are given apart.",
+             ""]
+    if spec.fixed:
+        lines += ["Fixed in every cell: " + ", ".join(f"`{k} = {_fmt(v)}`" for k, v in spec.fixed.items()), ""]
+
+    def save(fig, name):
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        write(out / name, buf.getvalue())
+        files.append(name)
+
+    if len(ct):
+        with plt.style.context(STYLE):
+            fig, ax = plt.subplots(figsize=(5.2, 5))
+            for tool, g in ct.groupby("tool"):
+                ax.plot(g["tip_pred_rms_mm"], g["tip_rms_mm"], "o", label=tool, alpha=0.8)
+            lim = float(np.nanmax([ct["tip_rms_mm"].max(), ct["tip_pred_rms_mm"].max(), 1e-3])) * 1.08
+            ax.plot([0, lim], [0, lim], "k--", lw=0.8, label="measured = predicted")
+            ax.set_xlim(0, lim)
+            ax.set_ylim(0, lim)
+            ax.set_xlabel("predicted tip error RMS (mm), first order")
+            ax.set_ylabel("measured tip error RMS (mm), from pixels")
+            ax.set_title(f"{spec.name}: measured against predicted, per cell")
+            ax.legend(loc="upper left", fontsize=8)
+            fig.tight_layout()
+            save(fig, "measured_vs_predicted.png")
+        lines += ["## Measured and predicted", "", "![measured against predicted](measured_vs_predicted.png)", ""]
+        scalar_axes = [a for a in spec.axes if axis_scalar(a.values or [0.0])[1] != "text"]
+        if spec.axes and spec.sampling != "sobol":
+            a = spec.axes[0]
+            xs, how = axis_scalar(ct[a.field].tolist())
+            if how != "text":
+                with plt.style.context(STYLE):
+                    fig, ax = plt.subplots(figsize=(7, 4.2))
+                    others = [b.field for b in spec.axes[1:]]
+                    groups = ct.groupby(["tool"] + others, sort=True) if others else ct.groupby(["tool"])
+                    for k, (key, g) in enumerate(groups):
+                        x, _ = axis_scalar(g[a.field].tolist())
+                        o = np.argsort(x)
+                        label = ", ".join(_fmt(v) for v in (key if isinstance(key, tuple) else (key,)))
+                        line, = ax.plot(x[o], g["tip_rms_mm"].to_numpy()[o], "o-", label=f"{label} measured")
+                        ax.plot(x[o], g["tip_pred_rms_mm"].to_numpy()[o], "--", color=line.get_color(),
+                                label=f"{label} predicted")
+                    ax.set_xlabel(how.format(a.name))
+                    ax.set_ylabel("tip error RMS (mm)")
+                    ax.set_title(f"tip error over {a.name}")
+                    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+                    fig.tight_layout()
+                    save(fig, "line.png")
+                lines += [f"![tip error over {a.name}](line.png)", ""]
+        if len(scalar_axes) >= 2 and spec.sampling == "grid":
+            a, b = scalar_axes[:2]
+            tool = ct["tool"].iloc[0]
+            g = ct[ct["tool"] == tool]
+            xa, _ = axis_scalar(g[a.field].tolist())
+            xb, _ = axis_scalar(g[b.field].tolist())
+            ua, ub = np.unique(xa), np.unique(xb)
+            grid = np.full((len(ub), len(ua)), np.nan)
+            for va, vb, v in zip(xa, xb, g["tip_rms_mm"]):
+                i, j = np.searchsorted(ub, vb), np.searchsorted(ua, va)
+                grid[i, j] = v if np.isnan(grid[i, j]) else np.sqrt((grid[i, j] ** 2 + v ** 2) / 2)
+            with plt.style.context(STYLE):
+                fig, ax = plt.subplots(figsize=(6, 4.6))
+                im = ax.imshow(grid, origin="lower", aspect="auto", cmap="cividis")
+                ax.set_xticks(range(len(ua)), [f"{v:.3g}" for v in ua])
+                ax.set_yticks(range(len(ub)), [f"{v:.3g}" for v in ub])
+                ax.set_xlabel(axis_scalar(g[a.field].tolist())[1].format(a.name))
+                ax.set_ylabel(axis_scalar(g[b.field].tolist())[1].format(b.name))
+                ax.set_title(f"{tool}: measured tip error RMS (mm)")
+                fig.colorbar(im, ax=ax, label="mm")
+                fig.tight_layout()
+                save(fig, "heatmap.png")
+            lines += [f"![heatmap over {a.name} and {b.name}](heatmap.png)", ""]
+        lines += ["| cell | tool | " + " | ".join(a.name for a in spec.axes) + " | found | tip RMS (mm) | predicted (mm) "
+                  "| bias (mm) | std (mm) | centroid RMS (px) |",
+                  "|---|---|" + "---|" * len(spec.axes) + "---|---|---|---|---|---|"]
+        for _, r in ct.iterrows():
+            lines.append(f"| {r['cell']} | {r['tool']} | " + " | ".join(_fmt(r[a.field]) for a in spec.axes)
+                         + f" | {r['found']:.0f}/{r['frames']:.0f} | {r['tip_rms_mm']:.3f} | {r['tip_pred_rms_mm']:.3f} | "
+                           f"{r['tip_bias_mm']:.3f} | {r['tip_std_mm']:.3f} | {r['centroid_rms_px']:.4f} |")
+        lines.append("")
+    lost = t[t["found"] < t["frames"]] if len(t) else t
+    lines += ["## Cells where a tool was not found", ""]
+    if len(lost):
+        lines += [f"- cell {r['cell']}, repeat {r['repeat']}, {r['tool']}: found in {r['found']} of {r['frames']} frames"
+                  for _, r in lost.iterrows()]
+    else:
+        lines.append("None: every tool was found in every frame.")
+    lines.append("")
+    if spec.experiment:
+        from .experiments import EXPERIMENTS
+
+        text, more = EXPERIMENTS[spec.experiment].analyse(result, out, write)
+        lines += [text, ""]
+        files += more
+    lines += ["## Files", "", "`results.parquet` and `results.csv`: one row per (cell, repeat, tool); "
+              "`sweep.toml`: the resolved spec (`tracksynth sweep DIR/sweep.toml --out OTHER` runs it again); "
+              "`cells/`: one file per finished (cell, repeat), what `--resume` reuses.", ""]
+    write(out / "report.md", "\n".join(lines).encode())
+    return files + ["report.md"]
+
+
+def _frames(t) -> str:
+    if not len(t):
+        return "0"
+    f = sorted(set(int(x) for x in t["frames"]))
+    return str(f[0]) if len(f) == 1 else f"{f[0]}-{f[-1]}"
