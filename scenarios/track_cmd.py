@@ -31,6 +31,7 @@ EPILOG = """examples:
   tracksynth track out/default                      # tools from out/default/scenario.toml
   tracksynth track my_images --tools my_tools.toml  # any folder with calibration.yaml + detections.csv
   tracksynth track out/default --weighted --centroid-sigma-px 0.05
+  tracksynth track out/default --calibration my_calibration.yaml --overwrite   # your calibration, not the set's
 
 my_tools.toml:
   [[tools]]
@@ -54,6 +55,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dir", metavar="DIR", help="folder with calibration.yaml and detections.csv")
     p.add_argument("--tools", metavar="FILE.toml", help="tool definitions (default: the [[tools]] of DIR/scenario.toml)")
+    p.add_argument("--calibration", metavar="OTHER.yaml",
+                   help="track with this calibration (the format of DIR/calibration.yaml) instead of the set's, "
+                        "as with a calibration of your own; the images keep the truth they were made with")
     p.add_argument("--method", choices=METHODS, default="dlt", help="triangulation (default: dlt)")
     p.add_argument("--metric", choices=METRICS, default="sampson", help="epipolar distance (default: sampson)")
     p.add_argument("--threshold-px", type=float, default=2.0, help="largest epipolar distance of a pair (default: 2)")
@@ -216,7 +220,8 @@ def _track(args, d: Path, files) -> str:
     from tracksynth.render.imageset import read_calibration
     from tracksynth.triangulate import ToolCatalog, ToolDefinitionWarning, Tracker, TrackerSettings, ToolStatus
 
-    rig = read_calibration(d / "calibration.yaml")
+    calibration = Path(args.calibration) if getattr(args, "calibration", None) else d / "calibration.yaml"
+    rig = read_calibration(calibration)
     tools = load_tools(Path(args.tools) if args.tools else d / "scenario.toml")
     sigma = args.centroid_sigma_px if args.centroid_sigma_px and args.centroid_sigma_px > 0 else None
     settings = TrackerSettings(threshold_px=args.threshold_px, margin_px=args.margin_px, metric=args.metric,
@@ -239,6 +244,8 @@ def _track(args, d: Path, files) -> str:
 
     lines = [f"tracked {len(frames)} frames, {len(tools)} tool{'s' if len(tools) > 1 else ''} -> {out} "
              f"({seconds:.2f} s, {len(frames) / max(seconds, 1e-9):.0f} frames/s)"]
+    if calibration != d / "calibration.yaml":
+        lines.append(f"  calibration: {calibration} (not the set's)")
     for t in tools:
         ps = [r.tools[t.name] for r in results]
         found = [p for p in ps if p.found]

@@ -5,6 +5,9 @@ calibration. Points are in camera-1 coordinates (mm); image coordinates in pixel
 maps frame B into frame A.
 """
 
+from .calibration_error import (CalibrationError, CalibrationModelError, calibration_jacobian,
+                                draw_calibration_error, perturb_rig, point_calibration_error,
+                                tip_calibration_covariance, tool_calibration_error)
 from .identify import (IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolMatch, ToolStatus, identify_tools,
                        tool_symmetries)
 from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
@@ -18,6 +21,9 @@ from .triangulation import (METHODS, StereoGeometry, Triangulated, Triangulation
                             triangulation_covariance, triangulation_jacobian, undistort_points)
 
 __all__ = [
+    # calibration error
+    "CalibrationError", "CalibrationModelError", "calibration_jacobian", "draw_calibration_error", "perturb_rig",
+    "point_calibration_error", "tip_calibration_covariance", "tool_calibration_error",
     # identify
     "IdentifyError", "ToolCatalog", "ToolDefinitionWarning", "ToolMatch", "ToolStatus", "identify_tools", "tool_symmetries",
     # matching
