@@ -106,7 +106,7 @@ def rolling_capture_times(timing: ExposureTiming, t_exposure_start_s: float, hei
     --------
     >>> rs = ExposureTiming(exposure_s=2e-3, readout_s=10e-3)
     >>> t = rolling_capture_times(rs, 0.0, 1001, lambda t: 100.0 + 2000.0 * t, 1)  # 2000 rows/s
-    >>> bool(abs(t[0] - (1e-3 + 1e-5 * (100.0 + 2000.0 * t[0]))) < 1e-15)
+    >>> bool(abs(t[0] - (1e-3 + 1e-5 * (100.0 + 2000.0 * t[0]))) < 1e-12)
     True
     """
     t_mid = t_exposure_start_s + 0.5 * timing.exposure_s

@@ -186,3 +186,37 @@ def test_rolling_capture_times_solve_the_fixed_point():
     # global shutter: the frame's mid-exposure for every marker
     np.testing.assert_array_equal(rolling_capture_times(ExposureTiming(exposure_s=2e-3), 0.1, H, None, 3),
                                   np.full(3, 0.1 + 1e-3))
+
+
+def test_markers_csv_carries_t_capture_s_and_sets_without_it_still_read(renderer, tmp_path):
+    """The image set holds each marker's capture instant; a set written before the column
+    existed (markers.csv without it) reads as before."""
+    from tracksynth.render.imageset import ImageSet
+    from tracksynth.render.stream import render_frames, write_image_set
+
+    sc = _scenario(Linear(Pose((np.pi, 0.0, 0.0), (250.0, 0.0, 1500.0)), (0.0, 800.0, 0.0), (0.0, 0.0, 0.0)),
+                   readout_s=10e-3, camera2_readout_s=5e-3)
+    frames = list(render_frames(sc, renderer=renderer))
+    out = write_image_set(frames, sc, tmp_path / "set")
+    m = ImageSet.open(out).ground_truth("markers")
+    expected = [row[-1] for f in frames for cf in f.cameras for row in cf.markers]
+    np.testing.assert_array_equal(np.sort(m["t_capture_s"]), np.sort(expected))
+    t0 = {(f.frame, cf.camera): cf.timing.t_capture_s for f in frames for cf in f.cameras}
+    late = m["t_capture_s"] - np.array([t0[k] for k in zip(m["frame"].tolist(), m["camera"].tolist())])
+    assert np.all(late > 0) and np.all(late < 10e-3)  # rows below row 0, read within the readout
+    assert Scenario.load(out / "scenario.toml").timing.camera1.readout_s == 10e-3  # it reproduces
+    lines = (out / "markers.csv").read_text().splitlines()
+    (out / "markers.csv").write_text("\n".join(line.rsplit(",", 1)[0] for line in lines) + "\n")
+    old = ImageSet.open(out).ground_truth("markers")
+    assert "t_capture_s" not in old
+    np.testing.assert_array_equal(old["u_px"], m["u_px"])
+
+
+def test_readout_s_is_validated_and_read_from_toml():
+    sc = Scenario.from_toml("[timing.camera2]\nreadout_s = 0.012\n")
+    assert sc.timing.camera2.readout_s == 0.012 and not sc.timing.camera1.rolling
+    assert Scenario.from_toml(sc.to_toml()) == sc
+    from tracksynth.scene import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"timing.camera1.readout_s must be in \[0, 1\] s, got -0.001"):
+        Scenario.from_toml("[timing.camera1]\nreadout_s = -0.001\n")

@@ -111,7 +111,6 @@ def test_predicted_and_measured_tip_errors_agree_over_readout_times_and_speeds(r
         delay = (0.0, cfs[1].timing.t_capture_s - t_ref)
         pred.append(tool_capture_error(RIG, TOOL, motion, t_ref, delay_s=delay, readout_s=readout)[2])
     meas, pred = np.array(meas), np.array(pred)
-    print(f"tip error RMS measured {rms(meas):.3f} mm, predicted {rms(pred):.3f} mm, difference {rms(meas - pred):.3f} mm")
     assert rms(meas) == pytest.approx(rms(pred), rel=0.10)
     assert rms(meas - pred) <= 0.10 * rms(pred)
     assert np.linalg.norm(pred, axis=1).min() > 0.5  # mm: every case has a real effect (0.3 m/s x 2.5 ms)
