@@ -41,6 +41,10 @@ EPILOG = """examples:
   tracksynth detect out/default                          # defaults: relative level 0.25, weighted centroid
   tracksynth detect out/default --bias-correction --overwrite
   tracksynth detect my_recording --threshold 40 --threshold-mode dn --border flag --centroider ellipse
+  tracksynth detect my_recording --min-snr 8 --saturation 1000 --border flag --border-margin 2
+
+Every detector parameter (tracksynth.detect.DetectorParams) has a flag: its name with dashes, a unit
+suffix (_px, _dn) dropped into the metavar.
 
 DIR needs calibration.yaml (cv2.FileStorage: image_width, image_height, K1, D1, K2, D2, R, T) and
 grayscale images in DIR/cam0/ and DIR/cam1/ (8 or 16 bit; listed in frames.csv, or paired by
@@ -49,46 +53,111 @@ the frame number in the file names, else by equal names). Output: DIR/detections
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from tracksynth.detect import BORDER_POLICIES, CENTROIDERS, THRESHOLD_MODES, DetectorParams
-
-    d0 = DetectorParams()
     p = subparsers.add_parser(
         "detect", help="find marker blobs in an image set -> DIR/detections.csv",
         description="Threshold, label and centroid the marker blobs of every image in DIR.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dir", metavar="DIR", help="image set folder (calibration.yaml, cam0/, cam1/)")
-    g = p.add_argument_group("detector")
-    g.add_argument("--threshold", type=float, default=d0.threshold,
-                   help="segmentation level: a fraction of the frame's peak above the dark level "
-                        "(relative, default %(default)s) or DN (with --threshold-mode dn)")
-    g.add_argument("--threshold-mode", choices=THRESHOLD_MODES, default=d0.threshold_mode)
-    g.add_argument("--dark-level", type=float, default=None, metavar="DN",
-                   help="dark level to subtract (default: estimated per image)")
-    g.add_argument("--min-area", type=int, default=d0.min_area_px, metavar="PX")
-    g.add_argument("--max-area", type=int, default=d0.max_area_px, metavar="PX")
-    g.add_argument("--min-circularity", type=float, default=d0.min_circularity,
-                   help="minimum minor/major axis ratio of the moment ellipse (default %(default)s)")
-    g.add_argument("--min-peak", type=float, default=d0.min_peak_dn, metavar="DN")
-    g.add_argument("--border", choices=BORDER_POLICIES, default=d0.border,
-                   help="blobs touching the image border: drop them or keep them flagged (default %(default)s)")
-    g.add_argument("--centroider", choices=CENTROIDERS, default=d0.centroider)
-    g.add_argument("--merged-axis-ratio", type=float, default=d0.merged_axis_ratio,
-                   help="flag MERGED below this whitened axis ratio (default %(default)s)")
-    g.add_argument("--bias-correction", action="store_true",
-                   help="move centroids to the projected sphere centres (uses the calibration)")
+    add_detector_arguments(p.add_argument_group("detector"))
     p.add_argument("--overwrite", action="store_true", help="replace an existing DIR/detections.csv")
     p.set_defaults(func=detect_command)
     return p
 
 
+#: help of the flags whose docstring entry is not enough on a command line
+_HELP = {
+    "threshold": "segmentation level: a fraction of the frame's peak above the dark level (relative) or DN "
+                 "(with --threshold-mode dn)",
+    "threshold_mode": "how --threshold is read",
+    "min_snr": "with a relative threshold, the level is never below dark + this x the frame's noise sigma",
+    "min_area_px": "smallest blob, in pixels above the level",
+    "max_area_px": "largest blob, in pixels above the level",
+    "min_peak_dn": "smallest brightest-pixel value (0: off)",
+    "dark_level_dn": "dark level to subtract (default: estimated per image)",
+    "min_circularity": "minimum minor/major axis ratio of the moment ellipse",
+    "saturation_dn": "flag SATURATED from this peak on (default: the image type's maximum)",
+    "border": "blobs touching the image border: drop them or keep them flagged",
+    "border_margin_px": "widen the border that --border acts on by this many pixels",
+    "merged_axis_ratio": "flag MERGED below this whitened axis ratio",
+    "centroider": "how the sub-pixel position is measured (see docs/pipeline.md)",
+    "bias_correction": "move centroids to the projected sphere centres (uses the calibration)",
+}
+_UNITS = {"_px": "PX", "_dn": "DN"}
+
+
+def detector_flag(name: str) -> tuple[str, str | None]:
+    """The command-line flag of a DetectorParams field and its metavar: the field's name with
+    dashes, a unit suffix moved into the metavar (``min_area_px`` -> ``--min-area PX``)."""
+    for suffix, unit in _UNITS.items():
+        if name.endswith(suffix):
+            return "--" + name[: -len(suffix)].replace("_", "-"), unit
+    return "--" + name.replace("_", "-"), None
+
+
+def _field_docs(cls) -> dict[str, str]:
+    """First sentence of each entry of a numpydoc Parameters section."""
+    import inspect
+    import re
+
+    doc = inspect.getdoc(cls) or ""
+    body = doc.split("Parameters\n----------\n", 1)[-1]
+    out, names, text = {}, [], []
+
+    def flush():
+        first = re.split(r"(?<=\.)\s", " ".join(text).strip(), maxsplit=1)[0]
+        for n in names:
+            if first:
+                out[n] = first
+    for line in body.splitlines():
+        if line and not line.startswith(" "):
+            flush()
+            names, text = [n.strip() for n in line.split(":", 1)[0].split(",")], []
+        elif line.strip():
+            text.append(line.strip())
+    flush()
+    return out
+
+
+def add_detector_arguments(group) -> None:
+    """One flag per :class:`~tracksynth.detect.DetectorParams` field, generated from the
+    dataclass so that none is missed: type, choices and default from the field, help from its
+    docstring (or :data:`_HELP`)."""
+    import dataclasses
+    import typing
+
+    from tracksynth.detect import BORDER_POLICIES, CENTROIDERS, THRESHOLD_MODES, DetectorParams
+
+    choices = {"threshold_mode": THRESHOLD_MODES, "border": BORDER_POLICIES, "centroider": CENTROIDERS}
+    hints = typing.get_type_hints(DetectorParams)
+    docs = _field_docs(DetectorParams)
+    d0 = DetectorParams()
+    for f in dataclasses.fields(DetectorParams):
+        flag, unit = detector_flag(f.name)
+        tp = hints[f.name]
+        args = typing.get_args(tp)
+        optional = type(None) in args
+        base = next((a for a in args if a is not type(None)), tp)
+        default = getattr(d0, f.name)
+        text = (_HELP.get(f.name) or docs.get(f.name, f.name.replace("_", " "))).replace("``", "").replace("%", "%%")
+        kw = {"dest": f.name, "default": default}
+        if base is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        else:
+            kw["type"] = base
+            if f.name in choices:
+                kw["choices"] = choices[f.name]
+            elif unit:
+                kw["metavar"] = unit
+        if not optional:
+            text += " (default %(default)s)"
+        group.add_argument(flag, help=text, **kw)
+
+
 def params_from_args(args):
+    """DetectorParams from the flags of :func:`add_detector_arguments` (validated)."""
     from tracksynth.detect import DetectorParams
 
-    return DetectorParams(threshold=args.threshold, threshold_mode=args.threshold_mode,
-                          dark_level_dn=args.dark_level, min_area_px=args.min_area, max_area_px=args.max_area,
-                          min_circularity=args.min_circularity, min_peak_dn=args.min_peak, border=args.border,
-                          centroider=args.centroider, merged_axis_ratio=args.merged_axis_ratio,
-                          bias_correction=args.bias_correction)
+    return DetectorParams(**{name: getattr(args, name) for name in DetectorParams.field_names()})
 
 
 def _num(v) -> str:
