@@ -89,9 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
         mod.add_arguments(sp)
     run.set_defaults(func=_cmd_run)
 
-    from . import detect_cmd, evaluate_cmd, sweep_cmd, track_cmd
+    from . import detect_cmd, evaluate_cmd, serve, sweep_cmd, track_cmd
 
-    for mod in (detect_cmd, track_cmd, evaluate_cmd, sweep_cmd):
+    for mod in (detect_cmd, track_cmd, evaluate_cmd, sweep_cmd, serve):
         mod.add_parser(sub)
     return p
 

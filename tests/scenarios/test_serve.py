@@ -1,0 +1,397 @@
+"""`tracksynth serve`: OpenIGTLink clients get `tracksynth track`'s poses; several clients, a
+client that leaves, a port in use, SIGTERM and SIGINT.
+
+The client here shares no code with the server (which packs its messages with pyigtl): it reads
+the 58-byte header and the TRANSFORM and POSITION bodies as the OpenIGTLink specification lays
+them out (openigtlink/OpenIGTLink, Documents/Protocol/header.md, transform.md, position.md,
+timestamp.md) and checks each body's CRC-64 (ECMA-182) with its own table.
+
+Every server runs as a subprocess; the ``servers`` fixture kills whatever is left of them.
+"""
+
+import csv
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tracksynth.scenarios import cli
+
+pytestmark = pytest.mark.gl
+
+#: the default scenario (tool 1 crossing the volume, camera 2 5 ms late) plus a static CRF, so that
+#: poses relative to a reference can be checked too
+SCENARIO = """\
+base = "default"
+frames = 60
+
+[[tools]]
+builtin = "crf64"
+[tools.motion]
+kind = "static"
+pose = { rotvec_rad = [3.14159, 0.0, 0.0], t_mm = [120.0, 230.0, 1650.0] }
+"""
+
+#: float32 has a 24-bit significand: rounding to it changes a value by at most 2^-24 of itself;
+#: one ulp (2^-23) allows for the last bits of float64 arithmetic done in another order
+#: (a batched registration in `track`, one frame at a time in `serve`).
+F32_RTOL = 2.0 ** -23
+#: tracks.csv writes translations and tips with 6 decimals (0.5e-6 mm), quaternions with 9
+#: (a rotation matrix from them is off by at most ~2e-9)
+CSV_MM, CSV_ROT = 1e-6, 1e-8
+#: the timestamp is float64 seconds since 1970 (2.4e-7 s resolution at 1.8e9 s) packed into a
+#: 32-bit fraction (2.3e-10 s)
+TIMESTAMP_S = 1e-6
+
+
+# --- an OpenIGTLink reader from the specification ---------------------------------------------
+
+HEADER = struct.Struct(">H12s20sIIQQ")  # version, type, device name, timestamp (s, fraction), body size, CRC
+assert HEADER.size == 58
+
+
+def _crc64_table():
+    poly = 0x42F0E1EBA9EA3693  # ECMA-182, most significant bit first, no reflection, init 0, no final xor
+    table = []
+    for b in range(256):
+        c = b << 56
+        for _ in range(8):
+            c = ((c << 1) ^ poly) if c & (1 << 63) else (c << 1)
+            c &= (1 << 64) - 1
+        table.append(c)
+    return table
+
+
+CRC_TABLE = _crc64_table()
+
+
+def crc64(data: bytes) -> int:
+    c = 0
+    for b in data:
+        c = CRC_TABLE[((c >> 56) ^ b) & 0xFF] ^ ((c << 8) & ((1 << 64) - 1))
+    return c
+
+
+def test_crc64_check_value():
+    # The CRC-64/ECMA-182 catalogue check value of the nine ASCII digits.
+    assert crc64(b"123456789") == 0x6C40DF5F0B497347
+
+
+class Message:
+    def __init__(self, header: bytes, body: bytes):
+        version, typ, dev, sec, frac, size, crc = HEADER.unpack(header)
+        self.version = version
+        self.type = typ.rstrip(b"\0").decode()
+        self.device = dev.rstrip(b"\0").decode()
+        self.timestamp = sec + frac / 2.0 ** 32
+        self.body = body
+        self.crc_ok = crc64(body) == crc
+        if self.type == "TRANSFORM":
+            v = struct.unpack(">12f", body)
+            # R11 R21 R31 R12 R22 R32 R13 R23 R33 TX TY TZ: the rotation column by column, then t
+            self.R = np.array(v[:9], dtype=np.float64).reshape(3, 3).T
+            self.t = np.array(v[9:], dtype=np.float64)
+        elif self.type == "POSITION":
+            v = struct.unpack(">7f", body)  # X Y Z, then the quaternion OX OY OZ W
+            self.xyz = np.array(v[:3], dtype=np.float64)
+            self.quat_xyzw = np.array(v[3:], dtype=np.float64)
+
+
+class Reader:
+    """A client: connects, then reads whole messages."""
+
+    def __init__(self, port: int, timeout: float = 30.0):
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+        self.buf = b""
+
+    def _take(self, n: int) -> bytes | None:
+        while len(self.buf) < n:
+            data = self.sock.recv(65536)
+            if not data:
+                return None
+            self.buf += data
+        out, self.buf = self.buf[:n], self.buf[n:]
+        return out
+
+    def read(self) -> Message | None:
+        """The next message, or None at the end of the stream."""
+        header = self._take(HEADER.size)
+        if header is None:
+            return None
+        body = self._take(HEADER.unpack(header)[5])
+        assert body is not None, "stream ended inside a message"
+        return Message(header, body)
+
+    def read_all(self) -> list:
+        out = []
+        while (m := self.read()) is not None:
+            out.append(m)
+        return out
+
+    def read_n(self, n: int) -> list:
+        out = []
+        while len(out) < n:
+            m = self.read()
+            assert m is not None, f"stream ended after {len(out)} of {n} messages"
+            out.append(m)
+        return out
+
+    def close(self):
+        self.sock.close()
+
+
+# --- fixtures ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def image_set(tmp_path_factory):
+    """The scenario rendered, detected and tracked by the commands: DIR/tracks.csv is what
+    `tracksynth track --init-from-truth` makes of it."""
+    d = tmp_path_factory.mktemp("serve")
+    (d / "two.toml").write_text(SCENARIO)
+    out = d / "set"
+    assert cli.main(["render", str(d / "two.toml"), "--out", str(out)]) == 0
+    assert cli.main(["detect", str(out)]) == 0
+    assert cli.main(["track", str(out), "--init-from-truth"]) == 0
+    return out
+
+
+def _tracks(d: Path) -> dict:
+    with open(d / "tracks.csv", newline="") as fh:
+        return {(int(r["frame"]), r["tool"]): r for r in csv.DictReader(fh)}
+
+
+def _capture_times(d: Path) -> dict:
+    """frame -> camera 1's mid-exposure time, s (frames.csv)."""
+    with open(d / "frames.csv", newline="") as fh:
+        return {int(r["frame"]): float(r["t_exposure_start_s"]) + 0.5 * float(r["exposure_s"])
+                for r in csv.DictReader(fh) if r["camera"] == "0"}
+
+
+class Server:
+    def __init__(self, proc: subprocess.Popen, port: int | None):
+        self.proc, self.port = proc, port
+
+    def finish(self, timeout: float = 30.0) -> tuple[int, str, str]:
+        out, err = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, out, err
+
+
+@pytest.fixture
+def servers():
+    started = []
+
+    def start(*args, listen: bool = True, timeout: float = 60.0) -> Server:
+        """`tracksynth serve ARGS --port 0` (unless ARGS name a port); waits for the listening line."""
+        if "--port" not in args:
+            args = (*args, "--port", "0")
+        proc = subprocess.Popen([sys.executable, "-m", "tracksynth.scenarios.cli", "serve", *args],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+        started.append(proc)
+        if not listen:
+            return Server(proc, None)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if not line:
+                break
+            if "listening on" in line:
+                port = int(line.split("listening on ", 1)[1].split(":", 2)[1])
+                return Server(proc, port)
+        proc.kill()
+        raise AssertionError(f"server did not start: {proc.stderr.read()}")
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=10)
+        for f in (proc.stdout, proc.stderr):
+            f.close()
+
+
+# --- the poses ---------------------------------------------------------------------------------
+
+def _frames_of(messages, capture: dict) -> list:
+    """The frame of each message, from its timestamp: the stream's clock starts at the first
+    frame's trigger (0 s here), so ``timestamp - epoch`` is the frame's capture time."""
+    by_time = sorted(capture.items(), key=lambda kv: kv[1])
+    times = np.array([t for _, t in by_time])
+    epoch = messages[0].timestamp - capture[0]  # frame 0 is sent: both tools are found in it
+    out = []
+    for m in messages:
+        k = int(np.argmin(np.abs(times - (m.timestamp - epoch))))
+        assert abs(times[k] - (m.timestamp - epoch)) < TIMESTAMP_S
+        out.append(by_time[k][0])
+    return out
+
+
+def _expected(row) -> tuple:
+    q = [float(row[k]) for k in ("qx", "qy", "qz", "qw")]
+    return (Rotation.from_quat(q).as_matrix(), np.array([float(row[k]) for k in ("tx_mm", "ty_mm", "tz_mm")]),
+            np.array([float(row[k]) for k in ("tip_x_mm", "tip_y_mm", "tip_z_mm")]))
+
+
+def _sent(row) -> bool:
+    status = int(row["status"])
+    return not (status & 1) and not (status & 16)  # NOT_FOUND, REGISTRATION
+
+
+def _assert_close(actual, expected, csv_atol, what):
+    np.testing.assert_allclose(actual, expected, rtol=F32_RTOL, atol=csv_atol, err_msg=what)
+
+
+def test_poses_equal_track(image_set, servers):
+    tracks, capture = _tracks(image_set), _capture_times(image_set)
+    srv = servers(str(image_set / "scenario.toml"), "--rate", "0")
+    msgs = Reader(srv.port).read_all()
+    rc, out, err = srv.finish()
+    assert rc == 0, err
+    assert out.strip().startswith("tracksynth serve: done: 60 frames"), out
+    assert all(m.crc_ok for m in msgs)
+    assert {m.version for m in msgs} == {1}
+    transforms = [m for m in msgs if m.type == "TRANSFORM"]
+    positions = [m for m in msgs if m.type == "POSITION"]
+    assert len(transforms) >= 50
+    assert len(msgs) == 2 * len(transforms)
+
+    frames = _frames_of(msgs, capture)
+    expected_sent = sorted((f, tool) for (f, tool), r in tracks.items() if _sent(r))
+    assert sorted(zip([f for f, m in zip(frames, msgs) if m.type == "TRANSFORM"],
+                      [m.device for m in transforms])) == expected_sent
+    for f, m in zip(frames, msgs):
+        tool = m.device.removesuffix("_tip")
+        R, t, tip = _expected(tracks[f, tool])
+        if m.type == "TRANSFORM":
+            _assert_close(m.R, R, CSV_ROT, f"R of {tool} in frame {f}")
+            _assert_close(m.t, t, CSV_MM, f"t of {tool} in frame {f}")
+        else:
+            assert m.device == tool + "_tip"
+            _assert_close(m.xyz, tip, CSV_MM, f"tip of {tool} in frame {f}")
+            q = m.quat_xyzw * np.sign(m.quat_xyzw[3])
+            _assert_close(Rotation.from_quat(q).as_matrix(), R, 1e-6, f"orientation of {tool}_tip in frame {f}")
+    # One frame's messages share its capture time, and the times are camera 1's mid-exposures.
+    assert sorted(set(frames)) == sorted({f for f, _ in expected_sent})
+
+
+def test_poses_relative_to_a_reference(image_set, servers):
+    tracks = _tracks(image_set)
+    srv = servers(str(image_set / "scenario.toml"), "--rate", "0", "--reference", "crf64")
+    msgs = Reader(srv.port).read_all()
+    rc, _, err = srv.finish()
+    assert rc == 0, err
+    assert {m.device for m in msgs} == {"tool1", "tool1_tip"}  # the reference itself is not sent
+    frames = _frames_of(msgs, _capture_times(image_set))
+    assert len(msgs) >= 100
+    for f, m in zip(frames, msgs):
+        Rr, tr, _ = _expected(tracks[f, "crf64"])
+        R, t, tip = _expected(tracks[f, "tool1"])
+        if m.type == "TRANSFORM":
+            # T_crf_tool = inv(T_cam1_crf) T_cam1_tool
+            _assert_close(m.R, Rr.T @ R, 1e-6, f"R_crf_tool in frame {f}")
+            _assert_close(m.t, Rr.T @ (t - tr), 1e-4, f"t_crf_tool in frame {f}")
+        else:
+            _assert_close(m.xyz, Rr.T @ (tip - tr), 1e-4, f"tip in the CRF in frame {f}")
+
+
+# --- clients, stop, errors ---------------------------------------------------------------------
+
+def _one_line(text: str) -> str:
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    assert len(lines) == 1, text
+    assert "Traceback" not in text
+    return lines[0]
+
+
+def test_several_clients_and_one_that_leaves(image_set, servers):
+    """Three clients; one leaves after a few messages, mid-stream; the others keep receiving the
+    same stream, and the server keeps running until SIGTERM."""
+    srv = servers(str(image_set / "scenario.toml"), "--loop", "--rate", "240")
+    a = Reader(srv.port)
+    first = a.read_n(4)           # the stream has started (at the first client)
+    b, c = Reader(srv.port), Reader(srv.port)
+    c.read_n(3)
+    c.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # leave with a reset
+    c.close()
+    got_b = b.read_n(200)
+    got_a = first + a.read_n(300)
+    assert srv.proc.poll() is None, "the server stopped when a client left"
+    srv.proc.send_signal(signal.SIGTERM)
+    rc, out, err = srv.finish()
+    assert rc == 0, err
+    line = _one_line(out)
+    assert line.startswith("tracksynth serve: stopped by SIGTERM:") and "3 clients" in line, line
+    assert "Traceback" not in err
+    # b joined later: what it got is one stretch of what a got, message for message.
+    keys_a = [(m.timestamp, m.device, m.body) for m in got_a]
+    keys_b = [(m.timestamp, m.device, m.body) for m in got_b]
+    i = keys_a.index(keys_b[0])
+    overlap = keys_a[i:i + len(keys_b)]
+    assert overlap == keys_b[:len(overlap)] and len(overlap) >= 50
+    # The stream loops: timestamps keep increasing, the poses repeat with the period.
+    ts = [m.timestamp for m in got_a if m.device == "tool1"]
+    assert np.all(np.diff(ts) > 0)
+    for r in (a, b):
+        r.close()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_ends_it_cleanly(servers, sig):
+    """While it waits for a client and while it streams: one line, exit code 0, no process left."""
+    waiting = servers("--frames", "3")
+    streaming = servers("--loop", "--frames", "10")
+    r = Reader(streaming.port)
+    r.read_n(6)
+    for srv in (waiting, streaming):
+        srv.proc.send_signal(sig)
+        rc, out, err = srv.finish(timeout=10)
+        assert rc == 0, err
+        assert _one_line(out).startswith(f"tracksynth serve: stopped by {signal.Signals(sig).name}:")
+        assert "Traceback" not in err
+        with pytest.raises(ProcessLookupError):
+            os.kill(srv.proc.pid, 0)
+    assert r.read_all() is not None  # the connection was closed, not left hanging
+    r.close()
+
+
+def test_port_in_use_is_one_line(servers):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        srv = servers("--port", str(port), listen=False)
+        rc, out, err = srv.finish()
+    assert rc == 2
+    assert out == ""
+    line = _one_line(err)
+    assert line == f"tracksynth serve: error: port {port} on 127.0.0.1 is in use (another server?); choose another with --port"
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--rate", "-1"), "rate must be a number of frames per second in [0, 100000]"),
+    (("--reference", "nope"), "reference must be one of the tools 'tool1', got 'nope'"),
+    (("--port", "70000"), "--port must be in [0, 65535], got 70000"),
+    (("no_such_scenario",), "no_such_scenario"),
+])
+def test_bad_options_are_one_line(servers, args, message):
+    srv = servers(*args, listen=False)
+    rc, out, err = srv.finish()
+    assert rc == 2
+    assert message in _one_line(err)
+
+
+def test_tool_name_longer_than_a_device_name(servers, tmp_path):
+    p = tmp_path / "long.toml"
+    p.write_text('base = "default"\n[[tools]]\nname = "a_very_long_tool_name"\n'
+                 "markers_mm = [[0, 0, 0], [50, 0, 0], [0, 80, 0], [30, 40, 10]]\n")
+    srv = servers(str(p), listen=False)
+    rc, _, err = srv.finish()
+    assert rc == 2
+    assert "device name at most 20" in _one_line(err)
