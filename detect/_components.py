@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ._prescan import Mosaic
@@ -49,6 +48,8 @@ class Components:
 
 def _binary(img: np.ndarray, level: float) -> np.ndarray:
     if img.dtype == np.uint8:
+        import cv2
+
         # cv2.threshold floors a fractional level for integer images, so "> floor(level)" is
         # the same set as "> level".
         return cv2.threshold(img, float(level), 1, cv2.THRESH_BINARY)[1]
@@ -56,6 +57,8 @@ def _binary(img: np.ndarray, level: float) -> np.ndarray:
 
 
 def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
+    import cv2  # here, not at the top: `import tracksynth.detect` (the CLI's --help) needs no OpenCV
+
     img = mosaic.image
     binary = _binary(img, level)
     if mosaic.valid is not None:

@@ -9,7 +9,6 @@ lowest level = the detector's level, area limits, inertia ratio = circularity sq
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from ._image import as_image, background
@@ -27,6 +26,8 @@ def simple_blob_params(min_threshold_dn: float, params: DetectorParams | None = 
     detector needs at least ``min_repeatability`` levels, so the top level is raised to
     ``min_threshold_dn + min_repeatability * threshold_step_dn`` if need be.
     """
+    import cv2
+
     p = DetectorParams() if params is None else params
     s = cv2.SimpleBlobDetector_Params()
     s.filterByColor = True
@@ -71,6 +72,8 @@ def detect_blobs_opencv(image: np.ndarray, params: DetectorParams | None = None,
         the brightest pixel within it; ``flux_dn``, ``circularity`` and ``axis_ratio`` NaN
         (SimpleBlobDetector does not report them); ``BORDER`` flagged from the keypoint extent.
     """
+    import cv2
+
     img = as_image(image)
     if img.dtype == np.uint16:
         img = (img >> 8).astype(np.uint8)

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from tracksynth.scene import TracksynthError
 
@@ -92,6 +91,8 @@ class Evaluation:
 def truth_poses(image_set, truth: str) -> tuple[dict, dict]:
     """``({frame: t_truth_s}, {(frame, tool): (R (3, 3), t (3,))})`` of T_cam1_tool at the truth
     instant of every frame."""
+    from scipy.spatial.transform import Rotation, Slerp
+
     if truth not in TRUTHS:
         raise EvaluationError(f"truth must be one of {', '.join(TRUTHS)}, got {truth!r}")
     times = {}
@@ -223,6 +224,8 @@ def evaluate(source, tracks, tools: dict | None = None, truth: str = "midpoint",
     >>> ev.table[["frame", "tool", "found"]].values.tolist()
     [[0, 'tool1', 1], [1, 'tool1', 1], [2, 'tool1', 1]]
     """
+    from scipy.spatial.transform import Rotation
+
     from pathlib import Path as _Path
 
     if isinstance(source, (str, _Path)):

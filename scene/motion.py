@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from .validation import ScenarioError, check_points, check_real, check_vector
 from .pose import Pose
@@ -43,6 +42,8 @@ class Linear:
         object.__setattr__(self, "angular_velocity_rad_s", w)
 
     def poses(self, t):
+        from scipy.spatial.transform import Rotation
+
         t = np.asarray(t, dtype=float)
         w = np.asarray(self.angular_velocity_rad_s)
         R = (Rotation.from_rotvec(t.reshape(-1, 1) * w) * Rotation.from_rotvec(self.pose.rotvec_rad)).as_matrix()
@@ -75,6 +76,8 @@ class Pivot:
         check_real("phase_rad", self.phase_rad, -1e3, 1e3, unit="rad")
 
     def poses(self, t):
+        from scipy.spatial.transform import Rotation
+
         t = np.asarray(t, dtype=float)
         phi = (self.phase_rad + self.precession_rad_s * t).reshape(-1)
         axis = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=-1)
@@ -108,6 +111,8 @@ class Keyframes:
             object.__setattr__(self, name, rows)
 
     def poses(self, t):
+        from scipy.spatial.transform import Rotation, Slerp
+
         t = np.asarray(t, dtype=float)
         times = np.asarray(self.times_s)
         tc = np.clip(t, times[0], times[-1]).reshape(-1)

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .validation import ScenarioError, check_vector
 
@@ -36,15 +35,21 @@ class Pose:
 
     @classmethod
     def from_matrix(cls, T: np.ndarray) -> "Pose":
+        from scipy.spatial.transform import Rotation
+
         T = np.asarray(T, dtype=float)
         return cls(tuple(Rotation.from_matrix(T[:3, :3]).as_rotvec()), tuple(T[:3, 3]))
 
     @classmethod
     def from_rt(cls, R: np.ndarray, t: np.ndarray) -> "Pose":
+        from scipy.spatial.transform import Rotation
+
         return cls(tuple(Rotation.from_matrix(R).as_rotvec()), tuple(np.asarray(t, float)))
 
     @property
     def R(self) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
         return Rotation.from_rotvec(self.rotvec_rad).as_matrix()
 
     @property
@@ -73,6 +78,8 @@ def apply(R: np.ndarray, t: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def quat_wxyz(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) as (w, x, y, z), w >= 0."""
+    from scipy.spatial.transform import Rotation
+
     R = np.asarray(R, dtype=float)
     q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()  # scipy: x, y, z, w
     q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)

@@ -289,8 +289,10 @@ def test_short_path_equals_the_elementwise_path(x, R, t, seed, batch):
     np.testing.assert_allclose(short.R, ref.R, rtol=0, atol=SHORT_PATH)
     np.testing.assert_allclose(short.t, ref.t, rtol=0, atol=SHORT_PATH * scale)
     np.testing.assert_allclose(short.fre, ref.fre, rtol=0, atol=np.max(_fre_rounding_mm(x, ref.fre)))
-    # The short path sums the residuals themselves, so it is the exact RMS residual.
-    np.testing.assert_allclose(short.fre, fre(short.R, short.t, x, y), rtol=1e-12)
+    # The short path sums the residuals themselves, so it is the RMS residual, to the rounding of
+    # the reference's own R x + t - y at coordinates of magnitude `scale` (a few eps each).
+    np.testing.assert_allclose(short.fre, fre(short.R, short.t, x, y), rtol=1e-12,
+                               atol=16 * np.finfo(float).eps * scale)
 
 
 def test_single_call_equals_the_same_problem_in_a_large_batch():
