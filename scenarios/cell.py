@@ -162,7 +162,7 @@ def run_cell(task: dict) -> dict:
         })
         details[name] = {"tip_err": e.tolist(), "d_tip": d_tip.tolist(), "cov_tip": cov_tip.mean(axis=0).tolist(),
                          "marker_err": marker_err.tolist(), "cov_uv": [c.tolist() for c in resid.cov],
-                         "tip_crf": crf.tolist()}
+                         "tip_crf": crf.tolist(), "times": times.tolist()}
     seconds = time.perf_counter() - t_start
     for row in rows:
         row.update(render_s=t_render, detect_s=t_detect, track_s=t_track, seconds=seconds)

@@ -72,6 +72,7 @@ class Axis:
     values: tuple | None = None
     range: tuple | None = None
     label: str | None = None
+    display: tuple | None = None  # a number per value to show and plot it by (a table value's speed)
 
     @property
     def name(self) -> str:
@@ -104,7 +105,8 @@ class SweepSpec:
              "save_images": self.save_images, "init_from_truth": self.init_from_truth, "gate_px": self.gate_px,
              "experiment": self.experiment, "set": self.fixed,
              "axes": [{k: v for k, v in (("field", a.field), ("values", _plain(a.values)), ("range", _plain(a.range)),
-                                         ("label", a.label)) if v is not None} for a in self.axes],
+                                         ("label", a.label), ("display", _plain(a.display))) if v is not None}
+                      for a in self.axes],
              "scenario": self.base_plain}
         return {k: v for k, v in d.items() if v is not None}
 
@@ -245,9 +247,10 @@ def _from_dict(data: dict, path: Path | None) -> SweepSpec:
         where = f"axes[{i}]"
         if not isinstance(a, dict) or "field" not in a:
             raise SweepError(f"{where} must be a table with a field")
-        extra = sorted(set(a) - {"field", "values", "range", "label"})
+        extra = sorted(set(a) - {"field", "values", "range", "label", "display"})
         if extra:
-            raise SweepError(f"{where} ({a['field']}): {extra[0]} is not an axis key (field, values, range, label)")
+            raise SweepError(f"{where} ({a['field']}): {extra[0]} is not an axis key "
+                             f"(field, values, range, label, display)")
         f = a["field"]
         if not isinstance(f, str) or not f:
             raise SweepError(f"{where}: field must be a dotted field name, got {f!r}")
@@ -265,8 +268,12 @@ def _from_dict(data: dict, path: Path | None) -> SweepSpec:
             if lo is None or hi is None or lo.shape != hi.shape or not np.all(hi >= lo):
                 raise SweepError(f"{where} ({f}): range must be [lo, hi] of numbers or equal-length vectors with lo <= hi")
         label = a.get("label")
+        display = a.get("display")
+        if display is not None and (values is None or not isinstance(display, list) or len(display) != len(values)
+                                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in display)):
+            raise SweepError(f"{where} ({f}): display must be one number per value")
         axes.append(Axis(f, tuple(values) if values is not None else None, tuple(rng) if rng is not None else None,
-                         label if isinstance(label, str) else None))
+                         label if isinstance(label, str) else None, tuple(display) if display is not None else None))
     names = [a.field for a in axes]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
@@ -513,12 +520,10 @@ def _results_frame(spec: SweepSpec, done: dict):
     for t in sorted(done.values(), key=lambda d: (d["cell"], d["repeat"])):
         axes = {}
         for a in spec.axes:
-            v = t["values"][a.field]
-            if isinstance(v, list):
-                for k, c in enumerate(v):
-                    axes[f"{a.field}[{k}]"] = c
-            else:
-                axes[a.field] = v
+            _flatten(a.field, t["values"][a.field], axes)
+            if a.display is not None:
+                axes[a.label or f"{a.field} (display)"] = a.display[a.values.index(t["values"][a.field])] if t["values"][a.field] in a.values \
+                    else float("nan")
         for r in t["result"]["rows"]:
             rows.append({"cell": t["cell"], "repeat": t["repeat"], "tool": r["tool"], **axes,
                          **{m: r[m] for m in METRICS}})
@@ -526,6 +531,18 @@ def _results_frame(spec: SweepSpec, done: dict):
                                          and c not in METRICS] + list(METRICS)
     df = pd.DataFrame(rows, columns=cols)
     return df
+
+
+def _flatten(name: str, v, out: dict) -> None:
+    """An axis value as columns: vectors as ``field[0]``, ..., tables as ``field.key``."""
+    if isinstance(v, dict):
+        for k in sorted(v):
+            _flatten(f"{name}.{k}", v[k], out)
+    elif isinstance(v, (list, tuple)):
+        for k, c in enumerate(v):
+            _flatten(f"{name}[{k}]", c, out)
+    else:
+        out[name] = v
 
 
 @dataclass

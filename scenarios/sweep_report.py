@@ -42,8 +42,24 @@ def cell_table(result):
     out["tip_pred_rms_mm"] = np.sqrt(g["tip_pred_rms_mm"].apply(lambda s: np.mean(np.square(s)))).to_numpy()
     cv = _cell_values(result)
     for a in result.spec.axes:
-        out[a.field] = [cv[c][a.field] for c in out["cell"]]
+        vals = [cv[c][a.field] for c in out["cell"]]
+        out[a.field] = [_hashable(v) for v in vals]
+        if a.display is not None:
+            out[display_column(a)] = [a.display[list(a.values).index(v)] for v in vals]
     return out
+
+
+def display_column(a) -> str:
+    """The column an axis is shown by: its display numbers when it has them, else its values."""
+    return (a.label or f"{a.field} (display)") if a.display is not None else a.field
+
+
+def _hashable(v):
+    if isinstance(v, dict):
+        return tuple(sorted((k, _hashable(x)) for k, x in v.items()))
+    if isinstance(v, list):
+        return tuple(_hashable(x) for x in v)
+    return v
 
 
 def _cell_values(result) -> dict:
@@ -53,6 +69,8 @@ def _cell_values(result) -> dict:
 
 
 def _fmt(v) -> str:
+    if isinstance(v, tuple) and v and all(isinstance(x, tuple) and len(x) == 2 and isinstance(x[0], str) for x in v):
+        return "{" + ", ".join(f"{k} = {_fmt(x)}" for k, x in v) + "}"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     if isinstance(v, float):
@@ -109,17 +127,18 @@ def write_report(result, out, write) -> list[str]:
             fig.tight_layout()
             save(fig, "measured_vs_predicted.png")
         lines += ["## Measured and predicted", "", "![measured against predicted](measured_vs_predicted.png)", ""]
-        scalar_axes = [a for a in spec.axes if axis_scalar(a.values or [0.0])[1] != "text"]
+        scalar_axes = [a for a in spec.axes
+                       if a.display is not None or axis_scalar(list(a.values or [0.0]))[1] != "text"]
         if spec.axes and spec.sampling != "sobol":
             a = spec.axes[0]
-            xs, how = axis_scalar(ct[a.field].tolist())
+            xs, how = axis_scalar(ct[display_column(a)].tolist())
             if how != "text":
                 with plt.style.context(STYLE):
                     fig, ax = plt.subplots(figsize=(7, 4.2))
-                    others = [b.field for b in spec.axes[1:]]
+                    others = [display_column(b) for b in spec.axes[1:]]
                     groups = ct.groupby(["tool"] + others, sort=True) if others else ct.groupby(["tool"])
                     for k, (key, g) in enumerate(groups):
-                        x, _ = axis_scalar(g[a.field].tolist())
+                        x, _ = axis_scalar(g[display_column(a)].tolist())
                         o = np.argsort(x)
                         label = ", ".join(_fmt(v) for v in (key if isinstance(key, tuple) else (key,)))
                         line, = ax.plot(x[o], g["tip_rms_mm"].to_numpy()[o], "o-", label=f"{label} measured")
@@ -136,8 +155,8 @@ def write_report(result, out, write) -> list[str]:
             a, b = scalar_axes[:2]
             tool = ct["tool"].iloc[0]
             g = ct[ct["tool"] == tool]
-            xa, _ = axis_scalar(g[a.field].tolist())
-            xb, _ = axis_scalar(g[b.field].tolist())
+            xa, _ = axis_scalar(g[display_column(a)].tolist())
+            xb, _ = axis_scalar(g[display_column(b)].tolist())
             ua, ub = np.unique(xa), np.unique(xb)
             grid = np.full((len(ub), len(ua)), np.nan)
             for va, vb, v in zip(xa, xb, g["tip_rms_mm"]):
@@ -148,8 +167,8 @@ def write_report(result, out, write) -> list[str]:
                 im = ax.imshow(grid, origin="lower", aspect="auto", cmap="cividis")
                 ax.set_xticks(range(len(ua)), [f"{v:.3g}" for v in ua])
                 ax.set_yticks(range(len(ub)), [f"{v:.3g}" for v in ub])
-                ax.set_xlabel(axis_scalar(g[a.field].tolist())[1].format(a.name))
-                ax.set_ylabel(axis_scalar(g[b.field].tolist())[1].format(b.name))
+                ax.set_xlabel(axis_scalar(g[display_column(a)].tolist())[1].format(a.name))
+                ax.set_ylabel(axis_scalar(g[display_column(b)].tolist())[1].format(b.name))
                 ax.set_title(f"{tool}: measured tip error RMS (mm)")
                 fig.colorbar(im, ax=ax, label="mm")
                 fig.tight_layout()
@@ -159,7 +178,7 @@ def write_report(result, out, write) -> list[str]:
                   "| bias (mm) | std (mm) | centroid RMS (px) |",
                   "|---|---|" + "---|" * len(spec.axes) + "---|---|---|---|---|---|"]
         for _, r in ct.iterrows():
-            lines.append(f"| {r['cell']} | {r['tool']} | " + " | ".join(_fmt(r[a.field]) for a in spec.axes)
+            lines.append(f"| {r['cell']} | {r['tool']} | " + " | ".join(_fmt(r[display_column(a)]) for a in spec.axes)
                          + f" | {r['found']:.0f}/{r['frames']:.0f} | {r['tip_rms_mm']:.3f} | {r['tip_pred_rms_mm']:.3f} | "
                            f"{r['tip_bias_mm']:.3f} | {r['tip_std_mm']:.3f} | {r['centroid_rms_px']:.4f} |")
         lines.append("")

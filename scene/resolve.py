@@ -17,7 +17,7 @@ How a file is laid over its base (the same rules for dotted overrides):
 - ``rig.preset`` replaces the base's whole rig; every other value, arrays included, replaces the
   base's.
 
-A dotted override names one field: ``"timing.camera2.trigger_offset_s"``, tools by name
+A dotted override names one field (a table value merges into the table, as a file does): ``"timing.camera2.trigger_offset_s"``, tools by name
 (``"tools.tool1.motion.velocity_mm_s"``), strays by index (``"strays.0.radius_mm"``). A file with
 ``base`` and nothing else is its base, field for field, and renders it byte for byte.
 """
@@ -241,8 +241,10 @@ def apply_overrides(plain: dict, overrides: dict) -> dict:
             raise ScenarioError(f"override {dotted}: {'.'.join(parts[:-1])} is a value, not a table")
         if last == "kind" and isinstance(node, dict) and node.get("kind") != value:
             node.clear()  # a new kind of motion starts from that kind's defaults
-        if isinstance(value, dict) and isinstance(node.get(last), dict) and last != "motion":
-            node[last] = merge(node[last], value)
+        cur = node.get(last)
+        if isinstance(value, dict) and isinstance(cur, dict) and not (
+                last == "motion" and "kind" in value and value["kind"] != cur.get("kind")):
+            node[last] = merge(cur, value)  # a table merges; a motion of another kind replaces
         else:
             node[last] = copy.deepcopy(value)
     return out
