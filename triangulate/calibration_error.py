@@ -53,6 +53,9 @@ PARAMETER_NAMES = ("R_err_x_rad", "R_err_y_rad", "R_err_z_rad", "T_err_x_mm", "T
                    "k1_1_err", "k1_2_err")
 N_PARAMETERS = len(PARAMETERS)
 _SHAPES = {"R_err_rotvec_rad": (3,), "T_err_mm": (3,), "f_err_px": (2,), "c_err_px": (2, 2), "k1_err": (2,)}
+#: the fields of ``CalibrationError`` (and keywords of ``perturb_rig``): the sweep's
+#: ``track.calibration_error.*`` axes
+CALIBRATION_ERROR_FIELDS = tuple(_SHAPES)
 #: central-difference steps of ``calibration_jacobian``, per field: small enough that the
 #: second-order term is < 1e-8 of the first, large enough that rounding stays < 1e-9 relative
 _STEPS = {"R_err_rotvec_rad": 1e-6, "T_err_mm": 1e-4, "f_err_px": 1e-3, "c_err_px": 1e-3, "k1_err": 1e-6}
