@@ -11,12 +11,12 @@ from .pose import Pose, apply, quat_wxyz
 from .rig import RIG_PRESETS, StereoRig, preset
 from .scenario import PROFILES, RenderSettings, Scenario, StereoTiming, Stray, ToolInstance, default_scenario
 from .resolve import BUILTIN_SCENARIOS, apply_overrides, builtin_names, builtin_scenario, load_scenario
-from .sensor import Sensor
+from .sensor import SENSOR_PRESETS, Sensor, sensor_preset
 from .timing import ExposureTiming
 from .tools import BUILTIN_TOOLS, MarkerTool, ToolBody, builtin_tool
 
 __all__ = [
-    "ScenarioError", "TracksynthError", "Camera", "StereoRig", "preset", "RIG_PRESETS", "ExposureTiming", "Sensor",
+    "ScenarioError", "TracksynthError", "Camera", "StereoRig", "preset", "RIG_PRESETS", "ExposureTiming", "Sensor", "SENSOR_PRESETS", "sensor_preset",
     "MarkerTool", "ToolBody", "BUILTIN_TOOLS", "builtin_tool", "Pose", "apply", "quat_wxyz",
     "Static", "Linear", "Pivot", "Keyframes", "MOTIONS", "RenderSettings", "StereoTiming",
     "ToolInstance", "Stray", "Scenario", "default_scenario", "PROFILES",

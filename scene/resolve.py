@@ -14,8 +14,9 @@ How a file is laid over its base (the same rules for dotted overrides):
   base is merged into that tool, and its ``motion`` into the tool's motion when the ``kind`` stays
   the same (a new ``kind`` replaces the motion); other entries are added after the base's tools;
   ``tools = []`` removes them all;
-- ``rig.preset`` replaces the base's whole rig; every other value, arrays included, replaces the
-  base's.
+- ``rig.preset`` replaces the base's whole rig, ``sensor.preset`` its whole sensor (the other keys
+  of that table then change the preset's values); every other value, arrays included, replaces
+  the base's.
 
 A dotted override names one field (a table value merges into the table, as a file does): ``"timing.camera2.trigger_offset_s"``, tools by name
 (``"tools.tool1.motion.velocity_mm_s"``), strays by index (``"strays.0.radius_mm"``). A file with
@@ -164,8 +165,8 @@ def merge(base: dict, over: dict) -> dict:
     for key, value in over.items():
         if key == "tools" and isinstance(value, list) and isinstance(out.get("tools"), list):
             out["tools"] = _merge_tools(out["tools"], value)
-        elif key == "rig" and isinstance(value, dict) and "preset" in value:
-            out["rig"] = copy.deepcopy(value)
+        elif key in ("rig", "sensor") and isinstance(value, dict) and "preset" in value:
+            out[key] = copy.deepcopy(value)
         elif isinstance(value, dict) and isinstance(out.get(key), dict):
             out[key] = merge(out[key], value)
         else:
@@ -241,6 +242,8 @@ def apply_overrides(plain: dict, overrides: dict) -> dict:
             raise ScenarioError(f"override {dotted}: {'.'.join(parts[:-1])} is a value, not a table")
         if last == "kind" and isinstance(node, dict) and node.get("kind") != value:
             node.clear()  # a new kind of motion starts from that kind's defaults
+        if last == "preset" and isinstance(node, dict):
+            node.clear()  # a preset (rig.preset, sensor.preset) replaces its table
         cur = node.get(last)
         if isinstance(value, dict) and isinstance(cur, dict) and not (
                 last == "motion" and "kind" in value and value["kind"] != cur.get("kind")):

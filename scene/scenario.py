@@ -19,7 +19,7 @@ from .validation import ScenarioError, check_choice, check_int, check_real, chec
 from .motion import MOTIONS, Linear, Motion, Static
 from .pose import Pose
 from .rig import StereoRig, preset
-from .sensor import Sensor
+from .sensor import Sensor, sensor_preset
 from .timing import ExposureTiming
 from .tools import MarkerTool, builtin_tool
 
@@ -220,6 +220,13 @@ def _from_plain(cls, data, path: str):
             return preset(name)
         except ScenarioError as exc:  # preset() names the field rig.preset
             raise ScenarioError(str(exc).replace("rig.", f"{where}.", 1)) from None
+    if cls is Sensor and "preset" in data:
+        # a preset gives every field; the table's other keys change some of them
+        try:
+            base = _to_plain(sensor_preset(data.pop("preset")))
+        except ScenarioError as exc:  # sensor_preset() names the field sensor.preset
+            raise ScenarioError(str(exc).replace("sensor.", f"{where}.", 1)) from None
+        data = {**base, **data}
     if cls is ToolInstance:
         motion = data.pop("motion", None)
         base = {}

@@ -4,6 +4,9 @@ Model, per pixel: electrons = coverage-weighted marker flux x exposure + backgro
 exposure; optional Gaussian PSF (in pixels) on the electron image; Poisson shot noise; clipping at
 the full well; Gaussian read noise (electrons); DN = dark level + gain x electrons, rounded and
 clipped to the bit depth. A noise-free image is the same chain without the random draws.
+
+Presets (``[sensor] preset = "ir-tracker"``, :func:`sensor_preset`) hold the values of a real
+camera; docs/sensor.md says where each comes from.
 """
 
 from __future__ import annotations
@@ -115,6 +118,34 @@ class Sensor:
 
     def _dark_pmf(self) -> tuple[np.ndarray, np.ndarray]:
         return _dark_pmf(self)
+
+
+#: Built-in sensors: name -> field values. ``ir-tracker``: a 1280 x 1024 global-shutter CMOS
+#: sensor with 4.8 um pixels and a 10-bit ADC (onsemi PYTHON 1300 class) behind an f/2.8 lens at
+#: 850 nm, its exposure set so that a head-on marker fills 80% of the full scale at the default
+#: 5 ms exposure; the sources and the arithmetic are in docs/sensor.md.
+SENSOR_PRESETS = {
+    "ir-tracker": {
+        "bit_depth": 10,
+        "full_well_e": 10000.0,
+        "gain_dn_per_e": 0.1,
+        "dark_level_dn": 20.0,
+        "read_noise_e": 10.0,
+        "shot_noise": True,
+        "psf_sigma_px": 0.5,
+        "marker_flux_e_per_s": 1.6e6,
+        "background_flux_e_per_s": 0.0,
+    },
+}
+
+
+def sensor_preset(name: str, **changes) -> Sensor:
+    """The built-in sensor ``name`` (:data:`SENSOR_PRESETS`), with some fields changed."""
+    from .validation import ScenarioError
+
+    if not isinstance(name, str) or name not in SENSOR_PRESETS:
+        raise ScenarioError(f"sensor.preset must be one of {', '.join(map(repr, SENSOR_PRESETS))}, got {name!r}")
+    return Sensor(**{**SENSOR_PRESETS[name], **changes})
 
 
 @lru_cache(maxsize=32)
