@@ -192,7 +192,8 @@ def draw_calibration_error(rng: np.random.Generator, sigma: CalibrationError | N
         return CalibrationError.from_vector(s * rng.standard_normal(N_PARAMETERS))
     C = np.asarray(cov, dtype=float)
     if C.shape != (N_PARAMETERS, N_PARAMETERS) or not np.all(np.isfinite(C)) or not np.allclose(C, C.T):
-        raise CalibrationModelError(f"cov must be a finite symmetric {N_PARAMETERS}x{N_PARAMETERS} matrix, got shape {C.shape}")
+        raise CalibrationModelError(f"cov must be a finite symmetric {N_PARAMETERS}x{N_PARAMETERS} matrix, "
+                                    f"got shape {C.shape}")
     w, V = np.linalg.eigh(C)
     if w.min() < -1e-12 * max(1.0, w.max()):
         raise CalibrationModelError("cov must be positive semi-definite")

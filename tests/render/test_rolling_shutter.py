@@ -130,7 +130,8 @@ def test_a_marker_at_constant_velocity_is_detected_at_its_truth(renderer, veloci
         errors.append(uv - truth)
         t_cap = np.array([m[-1] for m in cf.markers])
         # t_capture_s is the mid-exposure of the row through the marker's centre, consistently
-        np.testing.assert_allclose(t_cap, cf.timing.t_capture_s + ROW_DELAY(readout_s) * truth[:, 1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(t_cap, cf.timing.t_capture_s + ROW_DELAY(readout_s) * truth[:, 1],
+                                   rtol=0, atol=1e-12)
         R, p = sc.tools[0].motion.poses(np.array([cf.timing.t_capture_s]))
         uv_frame = CAM.project(sc.tools[0].tool.markers @ R[0].T + p[0])
         shifts.append(np.linalg.norm(uv_frame - truth, axis=1))

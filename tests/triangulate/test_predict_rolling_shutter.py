@@ -56,7 +56,8 @@ def test_first_order_delay_is_the_exact_capture_instant(readout_s):
             R, p = motion.poses(tk)
             return np.einsum("kij,kj->ki", R, TOOL.markers) + p
         start = t_ref + delay[c] - 0.5e-3
-        tk = rolling_capture_times(timings[c], start, cam.height_px, lambda tk: cam.project(at(tk) @ T.R.T + T.t)[:, 1], 4)
+        tk = rolling_capture_times(timings[c], start, cam.height_px,
+                                   lambda tk: cam.project(at(tk) @ T.R.T + T.t)[:, 1], 4)
         uv.append(cam.project(at(tk) @ T.R.T + T.t))
     exact = triangulate_rig(RIG, uv[0], uv[1]).points_mm
     R, p = motion.poses(np.array([t_ref]))
