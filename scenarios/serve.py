@@ -490,6 +490,8 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
                     break
                 pass_ += 1
             stats.seconds = time.perf_counter() - mono0
+            if stop:  # a signal that comes after the last frame does not make the run a stopped one
+                stats.stopped_by = getattr(stop, "signal", None) or "stop"
             deadline = time.perf_counter() + FLUSH_S
             while net.pending() and not stop and time.perf_counter() < deadline:
                 net.poll(POLL_S)
@@ -497,7 +499,6 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
     finally:
         renderer.close()
         if own_stop:
-            stats.stopped_by = stop.signal
             stop.restore()
     return stats
 
