@@ -252,7 +252,7 @@ def prepare_output(out_dir, overwrite: bool) -> Path:
         except OSError as exc:
             raise ImageSetError(f"cannot create {parent}: {exc.strerror}") from None
     if not os.access(parent, os.W_OK):
-        raise ImageSetError(f"cannot write in {parent}: permission denied")
+        raise ImageSetError(f"cannot write in {parent}: permission denied or a read-only file system")
     return out
 
 
@@ -265,8 +265,9 @@ def remove_stale_staging(parent, own: str | None = None) -> list[Path]:
     Only folders named ``.NAME.staging-PID`` or ``.NAME.old-PID`` that hold ``OUTPUT_MARK``,
     whose PID is not alive on this machine, and whose output ``NAME`` nobody holds the lock of
     (``own``: the output the caller itself holds). An ``.old-`` folder whose output is missing
-    (a commit killed between its two renames) is moved back in place, not removed. Returns what
-    was removed or restored.
+    (a commit killed between its two renames) is moved back in place, not removed. Lock files
+    ``.NAME.lock`` that such processes left (in OutputLock's format, with this host's name and a
+    dead pid, held by nobody) go too. Returns what was removed or restored.
     """
     parent = Path(parent)
     done = []
@@ -275,6 +276,9 @@ def remove_stale_staging(parent, own: str | None = None) -> list[Path]:
     except OSError:
         return done
     for p in names:
+        if p.name.endswith(".lock") and p.name.startswith(".") and p.name != f".{own}.lock" and _stale_lock(p):
+            done.append(p)
+            continue
         m = _LEFTOVER.match(p.name)
         if not m or p.is_symlink() or not p.is_dir() or not (p / OUTPUT_MARK).is_file():
             continue
@@ -300,6 +304,28 @@ def remove_stale_staging(parent, own: str | None = None) -> list[Path]:
             if lock is not None:
                 lock.release()
     return done
+
+
+def _stale_lock(path: Path) -> bool:
+    """Remove a lock file that a process which no longer exists left (killed before it could
+    remove it): only one in OutputLock's own format, whose pid is gone, and that nobody holds."""
+    try:
+        if path.is_symlink() or not path.is_file() or path.stat().st_size > 1024:
+            return False
+        first = path.read_text("utf-8", "replace").split("\n", 1)[0].split()
+    except OSError:
+        return False
+    if len(first) != 2 or not first[0].isdigit() or first[1] != socket.gethostname() or pid_alive(int(first[0])):
+        return False
+    lock = OutputLock(path.parent / path.name[1:-len(".lock")])
+    if lock.file != path:
+        return False
+    try:
+        lock.acquire()
+    except ImageSetError:
+        return False
+    lock.release()  # which removes the file
+    return True
 
 
 class StagedOutput:

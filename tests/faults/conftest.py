@@ -93,6 +93,19 @@ class Cli:
         ready, go = self.tmp / f"ready{self._n}", self.tmp / f"go{self._n}"
         return f"pause|{name}|{ready}|{go}", ready, go
 
+    # the module's helpers, for the tests (conftest is not importable under --import-mode=importlib)
+    @staticmethod
+    def wait_for(path, proc=None, timeout=TIMEOUT_S):
+        return wait_for(path, proc, timeout)
+
+    @staticmethod
+    def wait_group_gone(pgid, timeout=15.0):
+        return wait_group_gone(pgid, timeout)
+
+    @staticmethod
+    def scenario_toml(**kw) -> str:
+        return small_scenario_toml(**kw)
+
     def kill_all(self):
         for p in self.procs:
             try:

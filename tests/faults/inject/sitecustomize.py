@@ -6,6 +6,9 @@ under the temporary name, then create the file READY and wait until the file GO 
 120 s) before writing NAME for real. The suite uses it to kill, race or fill a command at a known
 point instead of at a lucky one.
 
+``TRACKSYNTH_FAULT="pause-frame|N|READY|GO"`` makes a render process (a worker, or the render
+itself with one worker) write its pid into READY when it starts frame N, then wait for GO.
+
 ``TRACKSYNTH_FAULT="enospc|NAME"`` makes the write of NAME fail as a full disk does: write(2)'s
 OSError, which names no file.
 """
@@ -21,6 +24,27 @@ if _spec:
     import tracksynth.render.output as _output
 
     _kind, _name, *_files = _spec.split("|")
+
+    def _wait_for(go):
+        t_end = time.monotonic() + 120.0
+        while not go.exists() and time.monotonic() < t_end:
+            time.sleep(0.01)
+
+    if _kind == "pause-frame":
+        import tracksynth.render.run as _run
+
+        _real_pair = _run._render_pair
+
+        def _paused_pair(frame, *a, **kw):
+            if frame == int(_name):
+                ready, go = map(Path, _files)
+                ready.write_text(str(os.getpid()))
+                _wait_for(go)
+            return _real_pair(frame, *a, **kw)
+
+        _paused_pair.__qualname__ = _paused_pair.__name__ = "_render_pair"  # pickled by name
+        _paused_pair.__module__ = _run.__name__
+        _run._render_pair = _paused_pair
     _real = _output.write_bytes_atomic
 
     def _faulty(path, data, **kw):
@@ -30,9 +54,7 @@ if _spec:
                 ready, go = map(Path, _files)
                 path.with_name(f".{path.name}.tmp{os.getpid()}").write_bytes(data[: len(data) // 2])
                 ready.touch()
-                t_end = time.monotonic() + 120.0
-                while not go.exists() and time.monotonic() < t_end:
-                    time.sleep(0.01)
+                _wait_for(go)
             elif _kind == "enospc":
                 real_open = open
 
