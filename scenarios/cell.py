@@ -201,11 +201,15 @@ def _crf_stats(crf, frames, sc, reference, name, truth) -> dict:
 def _marker_errors(ti, results, frames, truth, times) -> np.ndarray:
     """(F, M, 3): triangulated minus true position of each marker of the tool (camera 1, at the
     truth instant), NaN where the tool or the marker was not found. Markers are matched to the
-    tool's points by proximity, so a symmetric tool's order does not matter."""
+    tool's points by optimal assignment, so a symmetric tool's order does not matter."""
     from .prediction import truth_time
+
+    from scipy.optimize import linear_sum_assignment
 
     M = len(ti.tool.markers)
     out = np.full((len(frames), M, 3), np.nan)
+    gaps = np.linalg.norm(ti.tool.markers[:, None] - ti.tool.markers[None], axis=-1)
+    half_gap = 0.5 * float(gaps[gaps > 0].min()) if M > 1 else np.inf
     tt = np.array([truth_time(a, b, truth) for a, b in times])
     R, p = ti.motion.poses(tt)
     for k, res in enumerate(results):
@@ -218,7 +222,7 @@ def _marker_errors(ti, results, frames, truth, times) -> np.ndarray:
         if not len(pts):
             continue
         d = np.linalg.norm(true[:, None, :] - pts[None, :, :], axis=-1)
-        j = np.argmin(d, axis=1)
-        ok = d[np.arange(M), j] < 5.0  # mm: a marker a few mm off is a wrong match, not an error
-        out[k, ok] = pts[j[ok]] - true[ok]
+        i, j = linear_sum_assignment(d)
+        ok = d[i, j] < half_gap  # beyond half the markers' spacing a point could be another marker's
+        out[k, i[ok]] = pts[j[ok]] - true[i[ok]]
     return out
