@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import itertools
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -374,20 +375,22 @@ def _follow(model: _ToolModel, points: np.ndarray, D_pts: np.ndarray, tol, cat: 
     pred = _predicted_markers(model.tool, previous)
     if pred is None or cat.gate_mm <= 0 or not np.all(np.isfinite(pred)):
         return None
-    d = np.linalg.norm(points[None, :, :] - pred[:, None, :], axis=-1)       # (N, M)
+    diff = points[None, :, :] - pred[:, None, :]
+    d = np.sqrt(np.einsum("nmk,nmk->nm", diff, diff))                      # (N, M)
     near = (d <= cat.gate_mm) & allowed[None, :]
-    if not np.all(near.sum(axis=1) == 1):
+    if not (near.sum(axis=1) == 1).all():
         return None
     idx = np.argmax(near, axis=1)
-    if len(set(idx.tolist())) < len(idx) or (forbid is not None and forbid[np.ix_(idx, idx)].any()):
+    pair = (idx[:, None], idx[None, :])  # the (N, N) block of the chosen points
+    if len(set(idx.tolist())) < len(idx) or (forbid is not None and forbid[pair].any()):
         return None
-    err = np.abs(D_pts[np.ix_(idx, idx)] - model.D)
-    if np.any(err > (tol[np.ix_(idx, idx)] if np.ndim(tol) else tol)):
+    err = np.abs(D_pts[pair] - model.D)
+    if (err > (tol[pair] if np.ndim(tol) else tol)).any():
         return None
     if model.quads and not _handedness_ok(model, points, idx):
         return None
     n = len(idx)
-    rms = float(np.sqrt(np.sum(err ** 2) / (n * (n - 1))))
+    rms = math.sqrt(float((err * err).sum()) / (n * (n - 1)))
     sym = cat.symmetries[model.tool.name]
     return ToolMatch(model.tool.name, idx, ToolStatus.SYMMETRIC if sym else ToolStatus.OK, n, rms, len(sym) + 1)
 
@@ -506,11 +509,13 @@ def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: d
         if C.shape != (M, 3, 3):
             raise IdentifyError(f"covariance must be ({M}, 3, 3) mm^2, got shape {C.shape}")
         C = np.where(np.isfinite(C), C, 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            u = (P0[:, None, :] - P0[None, :, :]) / D[..., None]
-        u = np.nan_to_num(u)
-        # Points are triangulated from different detections: independent, variances add.
-        var = np.einsum("pqi,pij,pqj->pq", u, C, u) + np.einsum("pqi,qij,pqj->pq", u, C, u)
+        u = (P0[:, None, :] - P0[None, :, :]) / np.where(D > 0, D, np.inf)[..., None]  # 0 for p = q
+        # Points are triangulated from different detections: independent, variances add:
+        # u^T C_p u + u^T C_q u, as sums over the 3 x 3 entries of u u^T (two-operand einsums:
+        # numpy's three-operand one has no fast path).
+        uu = (u[..., :, None] * u[..., None, :]).reshape(M, M, 9)
+        Cf = C.reshape(M, 9)
+        var = np.einsum("pqk,pk->pq", uu, Cf) + np.einsum("pqk,qk->pq", uu, Cf)
         tol = catalog.tolerance_mm + catalog.n_sigma * np.sqrt(np.maximum(var, 0.0))
     forbid = None
     if sources is not None:
