@@ -21,12 +21,12 @@ from .baseline import detect_blobs_opencv
 from .blobs import BlobFlag, Blobs
 from .detector import detect_blobs
 from .errors import DetectError, ImageError
-from .params import BORDER_POLICIES, CENTROIDERS, THRESHOLD_MODES, DetectorParams
+from .params import BORDER_POLICIES, CENTROIDERS, METHODS, THRESHOLD_MODES, DetectorParams
 from .score import DetectionScore, score
 from .sphere import SilhouetteEllipse, correct_sphere_bias, silhouette_ellipse
 
 __all__ = [
     "detect_blobs", "detect_blobs_opencv", "DetectorParams", "Blobs", "BlobFlag", "DetectError", "ImageError",
-    "CENTROIDERS", "BORDER_POLICIES", "THRESHOLD_MODES", "correct_sphere_bias", "silhouette_ellipse",
+    "CENTROIDERS", "BORDER_POLICIES", "THRESHOLD_MODES", "METHODS", "correct_sphere_bias", "silhouette_ellipse",
     "SilhouetteEllipse", "centroid", "merged", "sphere", "synthetic", "score", "DetectionScore",
 ]

@@ -56,7 +56,8 @@ def detect_blobs_opencv(image: np.ndarray, params: DetectorParams | None = None,
     Parameters
     ----------
     image : (H, W) uint8
-        SimpleBlobDetector reads 8-bit images; uint16 is shifted down to its top 8 bits.
+        SimpleBlobDetector reads 8-bit images; uint16 is shifted down to the top 8 of the bits
+        its brightest pixel uses.
     params : DetectorParams, optional
         Used for the lowest level (as :func:`detect_blobs` computes it) and the filters.
     sbd_params : cv2.SimpleBlobDetector_Params, optional
@@ -76,7 +77,10 @@ def detect_blobs_opencv(image: np.ndarray, params: DetectorParams | None = None,
 
     img = as_image(image)
     if img.dtype == np.uint16:
-        img = (img >> 8).astype(np.uint8)
+        # to the 8 bits it reads: the top 8 of the bits the image uses (a 10-bit image in uint16
+        # would be all but black shifted by 8)
+        shift = max(0, int(img.max()).bit_length() - 8) if img.size else 0
+        img = (img >> shift).astype(np.uint8)
     elif img.dtype != np.uint8:
         raise ImageError(f"detect_blobs_opencv needs a uint8 or uint16 image, got {img.dtype}")
     if img.size == 0:

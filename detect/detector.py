@@ -82,6 +82,10 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
         raise DetectError(f"params must be a DetectorParams, got {type(p).__name__}")
     if changes:
         p = p.replace(**changes)
+    if p.method == "simpleblob":
+        from .baseline import detect_blobs_opencv
+
+        return detect_blobs_opencv(image, p)
     img = as_image(image)
     if p.bias_correction and camera is None:
         raise DetectError("bias_correction needs the camera (pass camera=...)")

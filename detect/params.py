@@ -18,6 +18,8 @@ CENTROIDERS = ("weighted", "binary", "ellipse", "gaussian", "silhouette")
 BORDER_POLICIES = ("reject", "flag")
 #: How ``threshold`` is read.
 THRESHOLD_MODES = ("relative", "dn")
+#: Which detector: tracksynth's own, or OpenCV's SimpleBlobDetector as the baseline.
+METHODS = ("tracksynth", "simpleblob")
 
 _DN_MAX = 1e9  # float images may hold any scale; integer images hold at most 65535
 
@@ -76,6 +78,11 @@ class DetectorParams:
         Move each centroid from the centre of the sphere's projected silhouette to the projection
         of the sphere's centre (needs the camera). The sphere's angular size comes from the blob's
         moment area, so no marker radius is needed. See :mod:`tracksynth.detect.sphere`.
+    method : {"tracksynth", "simpleblob"}
+        ``tracksynth``: the steps above. ``simpleblob``: OpenCV's ``SimpleBlobDetector`` as the
+        baseline (:func:`~tracksynth.detect.detect_blobs_opencv`), its lowest level and filters
+        taken from these parameters; it has its own centroids (``centroider`` is not used) and no
+        bias correction.
     """
 
     threshold: float = 0.25
@@ -92,6 +99,7 @@ class DetectorParams:
     centroider: str = "weighted"
     merged_axis_ratio: float = 0.9
     bias_correction: bool = False
+    method: str = "tracksynth"
 
     def __post_init__(self):
         v.choice("threshold_mode", self.threshold_mode, THRESHOLD_MODES)
@@ -115,6 +123,9 @@ class DetectorParams:
         v.choice("centroider", self.centroider, CENTROIDERS)
         v.real("merged_axis_ratio", self.merged_axis_ratio, 0.0, 1.0)
         v.boolean("bias_correction", self.bias_correction)
+        v.choice("method", self.method, METHODS)
+        if self.method == "simpleblob" and self.bias_correction:
+            raise DetectError("bias_correction applies to method='tracksynth' only (SimpleBlobDetector has its own centroids)")
 
     def replace(self, **changes) -> "DetectorParams":
         """A copy with some fields changed (validated again); an unknown field is a DetectError."""

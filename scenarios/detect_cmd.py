@@ -80,6 +80,7 @@ _HELP = {
     "border_margin_px": "widen the border that --border acts on by this many pixels",
     "merged_axis_ratio": "flag MERGED below this whitened axis ratio",
     "centroider": "how the sub-pixel position is measured (see docs/pipeline.md)",
+    "method": "tracksynth's detector, or OpenCV's SimpleBlobDetector as the baseline",
     "bias_correction": "move centroids to the projected sphere centres (uses the calibration)",
 }
 _UNITS = {"_px": "PX", "_dn": "DN"}
@@ -125,9 +126,10 @@ def add_detector_arguments(group) -> None:
     import dataclasses
     import typing
 
-    from tracksynth.detect import BORDER_POLICIES, CENTROIDERS, THRESHOLD_MODES, DetectorParams
+    from tracksynth.detect import BORDER_POLICIES, CENTROIDERS, METHODS, THRESHOLD_MODES, DetectorParams
 
-    choices = {"threshold_mode": THRESHOLD_MODES, "border": BORDER_POLICIES, "centroider": CENTROIDERS}
+    choices = {"threshold_mode": THRESHOLD_MODES, "border": BORDER_POLICIES, "centroider": CENTROIDERS,
+               "method": METHODS}
     hints = typing.get_type_hints(DetectorParams)
     docs = _field_docs(DetectorParams)
     d0 = DetectorParams()

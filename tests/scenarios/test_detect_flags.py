@@ -16,12 +16,14 @@ from tracksynth.scenarios.cli import build_parser, main
 from tracksynth.scenarios.detect_cmd import _field_docs, detector_flag, params_from_args
 from tracksynth.scene import Camera, Pose, StereoRig
 
-#: a valid value other than the default for every field; a new field must be added here, so that
-#: it cannot go without a flag unnoticed
+#: a valid value for every field, other than the default where the values go together (method:
+#: simpleblob excludes bias_correction, see the test of --method below); a new field must be added
+#: here, so that it cannot go without a flag unnoticed
 CHANGED = {
     "threshold": 0.3, "threshold_mode": "relative", "min_snr": 8.0, "dark_level_dn": 9.0, "min_area_px": 4,
     "max_area_px": 5000, "min_circularity": 0.3, "min_peak_dn": 20.0, "saturation_dn": 250.0, "border": "flag",
     "border_margin_px": 2, "centroider": "ellipse", "merged_axis_ratio": 0.8, "bias_correction": True,
+    "method": "tracksynth",
 }
 
 
@@ -57,6 +59,7 @@ def test_flags_reach_the_parameters():
     for name, value in CHANGED.items():
         assert getattr(p, name) == value, name
     assert params_from_args(build_parser().parse_args(["detect", "x"])) == DetectorParams()
+    assert params_from_args(build_parser().parse_args(["detect", "x", "--method", "simpleblob"])).method == "simpleblob"
 
 
 def test_flag_names_keep_the_existing_spellings():
