@@ -180,7 +180,8 @@ def analyse(result, out, write):
         ax[0].set_ylabel("tip error RMS (mm)")
         ax[0].set_yscale("log")
         ax[0].set_title("which contribution dominates")
-        ax[0].legend(fontsize=8)
+        ax[0].legend(fontsize=7, ncol=2, loc="upper left")
+        ax[0].set_ylim(top=ax[0].get_ylim()[1] * 4)  # room for the legend above the bars
         cell_meas = [float(np.sqrt(np.nanmean(np.sum(r["tip_err"] ** 2, axis=1)))) for r in rows]
         cell_pred = [float(np.sqrt(np.nanmean(np.sum((r["d_timing"] + r["d_cal"]) ** 2, axis=1))
                                + np.trace(r["cov_fle"]))) for r in rows]
