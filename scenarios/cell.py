@@ -21,7 +21,13 @@ METRICS = ("frames", "found", "tip_rms_mm", "tip_bias_mm", "tip_mean_x_mm", "tip
            "tip_std_mm", "tip_p95_mm", "tip_max_mm", "tip_pred_rms_mm", "tip_pred_timing_rms_mm",
            "tip_pred_noise_rms_mm", "tip_resid_rms_mm", "pos_rms_mm", "rot_rms_deg", "fre_mean_mm",
            "tip_crf_rms_mm", "tip_crf_bias_mm", "tip_crf_std_mm", "centroid_rms_px", "centroid_bias_px",
-           "blobs_per_image", "render_s", "detect_s", "track_s", "seconds")
+           "blobs_per_image", "detection_rate", "fp_per_image", "c2d_bias_px", "c2d_rms_px", "c2d_precision_px",
+           "c2d_p95_px", "sil_bias_px", "sil_rms_px", "sil_precision_px", "render_s", "detect_s", "track_s",
+           "seconds")
+#: the 2-D scores (tracksynth.detect.score, gate = marker radius, over all the cell's markers):
+#: detection rate, false positives per image, and the centroid error against the projected sphere
+#: centre (c2d_: length of the bias vector, RMS, precision about the bias, 95th percentile) and
+#: against the silhouette centre (sil_)
 #: columns that are timings: everything else of a row is identical however the sweep ran
 TIMING_COLUMNS = ("render_s", "detect_s", "track_s", "seconds")
 
@@ -96,7 +102,7 @@ def run_cell(task: dict) -> dict:
     cams = sc.rig.cameras()
     r = renderer(task.get("backend"))
     t_render = t_detect = t_track = 0.0
-    frames, results, truth_rows, dets = [], [], [], []
+    frames, results, truth_rows, dets, pairs = [], [], [], [], []
     n_blobs = 0
     for f in range(sc.frames):
         t0 = time.perf_counter()
@@ -116,10 +122,12 @@ def run_cell(task: dict) -> dict:
             dets.append(b[c].uv)
             n_blobs += len(b[c])
         frames.append(sf)
+        pairs.append(b)
     truth = task.get("truth", "camera1")
     reference = settings.reference
     ev = evaluate(frames, results, scenario=sc, truth=truth, reference=reference)
     resid = centroid_residuals(truth_rows, dets, task.get("gate_px", 2.0))
+    score2d = _scores_2d(frames, pairs, sc)
     times = np.array([sf.t_capture_s for sf in frames])
     col = {name: EV_COLUMNS.index(name) for name in EV_COLUMNS}
     rows, details = [], {}
@@ -159,6 +167,7 @@ def run_cell(task: dict) -> dict:
             "centroid_rms_px": float(np.sqrt(np.mean(np.sum(res_all ** 2, axis=1)))) if len(res_all) else float("nan"),
             "centroid_bias_px": float(np.sqrt(np.mean(np.sum(np.square(means), axis=1)))) if means else float("nan"),
             "blobs_per_image": n_blobs / (2.0 * len(frames)),
+            **score2d,
         })
         details[name] = {"tip_err": e.tolist(), "d_tip": d_tip.tolist(), "cov_tip": cov_tip.mean(axis=0).tolist(),
                          "marker_err": marker_err.tolist(), "cov_uv": [c.tolist() for c in resid.cov],
@@ -167,6 +176,21 @@ def run_cell(task: dict) -> dict:
     for row in rows:
         row.update(render_s=t_render, detect_s=t_detect, track_s=t_track, seconds=seconds)
     return {"rows": rows, "details": details}
+
+
+def _scores_2d(frames, pairs, sc) -> dict:
+    """The cell's 2-D scores (see METRICS), from tracksynth.detect.score."""
+    from .evaluate_2d import score_frames
+
+    s = score_frames(frames, pairs, sc).summary
+    c, sil = s["centroid"]["centre"], s["centroid"]["silhouette"]
+    nan = float("nan")
+    num = lambda v: nan if v is None else float(v)
+    bias = lambda st: nan if st["bias_px"][0] is None else float(np.hypot(*st["bias_px"]))
+    return {"detection_rate": num(s["detection_rate"]), "fp_per_image": num(s["false_positives_per_frame"]),
+            "c2d_bias_px": bias(c), "c2d_rms_px": num(c["rms_px"]), "c2d_precision_px": num(c["precision_px"]),
+            "c2d_p95_px": num(c["p95_px"]), "sil_bias_px": bias(sil), "sil_rms_px": num(sil["rms_px"]),
+            "sil_precision_px": num(sil["precision_px"])}
 
 
 def _rms(v) -> float:
