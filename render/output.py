@@ -283,7 +283,8 @@ def remove_stale_staging(parent, own: str | None = None) -> list[Path]:
         if not m or p.is_symlink() or not p.is_dir() or not (p / OUTPUT_MARK).is_file():
             continue
         pid, name = int(m["pid"]), m["name"]
-        if pid == os.getpid() or pid_alive(pid):
+        # our own pid on the output we hold, before we staged anything: a dead run's under a reused pid
+        if (pid == os.getpid() and name != own) or (pid != os.getpid() and pid_alive(pid)):
             continue
         lock = None if name == own else OutputLock(parent / name)
         try:
@@ -351,19 +352,18 @@ class StagedOutput:
         self.overwrite = bool(overwrite)
         out = prepare_output(out_dir, self.overwrite)
         self.lock = OutputLock(out).acquire()
-        self._open = False
+        self._open = made = False
         try:
             self.out = prepare_output(out, self.overwrite)  # again, now that nobody else may write it
             remove_stale_staging(self.out.parent, own=self.out.name)
             self.stage = self.out.with_name(f".{self.out.name}.staging-{os.getpid()}")
-            if os.path.lexists(self.stage):  # a dead run's under a reused pid: ours, as we hold the lock
-                if self.stage.is_symlink() or not (self.stage / OUTPUT_MARK).is_file():
-                    raise ImageSetError(f"{self.stage} exists and was not made by tracksynth; remove it")
-                shutil.rmtree(self.stage)
+            if os.path.lexists(self.stage):
+                raise ImageSetError(f"{self.stage} exists and was not made by tracksynth; remove it")
             self.stage.mkdir()
+            made = True
             (self.stage / OUTPUT_MARK).write_text(MARK_TEXT)
         except BaseException:
-            if hasattr(self, "stage") and (self.stage / OUTPUT_MARK).is_file():
+            if made:
                 shutil.rmtree(self.stage, ignore_errors=True)
             self.lock.release()
             raise

@@ -264,3 +264,20 @@ def test_pid_alive():
         time.sleep(0.01)
     assert not output.pid_alive(zombie.pid)
     zombie.wait()
+
+
+def test_leftovers_under_a_reused_pid_are_cleared_for_the_output_held(tmp_path):
+    """A dead run's staging that carries this process's pid (pids are reused) is removed when
+    this process takes that output; an old output it had moved aside is put back."""
+    for kind in ("staging", "old"):
+        p = tmp_path / f".o.{kind}-{os.getpid()}"
+        p.mkdir()
+        (p / OUTPUT_MARK).write_text("x")
+    (tmp_path / f".o.old-{os.getpid()}" / "previous.txt").write_text("p")
+    other = tmp_path / f".p.staging-{os.getpid()}"  # another output's: possibly this process's own
+    other.mkdir()
+    (other / OUTPUT_MARK).write_text("x")
+    s = StagedOutput(tmp_path / "o")
+    assert (tmp_path / "o" / "previous.txt").is_file() and other.is_dir()
+    with pytest.raises(OutputConflictError, match="no --overwrite"):  # the restored output is not replaced
+        s.commit()
