@@ -440,8 +440,11 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
     renderer = Renderer(backend)
     try:
         with Clients(host, port, log) as net:
-            # The OpenGL context and the first frame's caches, before any clock starts.
-            next(ts.render_frames(s, frames[:1], renderer=renderer))
+            # The OpenGL context, the first frame's caches and every lazy import of the pipeline,
+            # before any clock starts (the first frame would otherwise be late by ~0.1 s).
+            f = next(ts.render_frames(s, frames[:1], renderer=renderer))
+            result = tracker.track(*(ts.detect_blobs(f.images[c], camera=cams[c]) for c in (0, 1)))
+            frame_messages(result, time.time(), reference)
             if on_listen is not None:
                 on_listen(net.port)
             while wait_for_client and not net.n and not stop:

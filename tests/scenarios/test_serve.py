@@ -276,6 +276,7 @@ def test_poses_equal_track(image_set, servers):
             assert m.device == tool + "_tip"
             _assert_close(m.xyz, tip, CSV_MM, f"tip of {tool} in frame {f}")
             q = m.quat_xyzw * np.sign(m.quat_xyzw[3])
+            # four float32 components, each within 2^-24: the matrix from them within ~4 x 2 x 6e-8
             _assert_close(Rotation.from_quat(q).as_matrix(), R, 1e-6, f"orientation of {tool}_tip in frame {f}")
     # One frame's messages share its capture time, and the times are camera 1's mid-exposures.
     assert sorted(set(frames)) == sorted({f for f, _ in expected_sent})
@@ -293,12 +294,42 @@ def test_poses_relative_to_a_reference(image_set, servers):
     for f, m in zip(frames, msgs):
         Rr, tr, _ = _expected(tracks[f, "crf64"])
         R, t, tip = _expected(tracks[f, "tool1"])
+        # Composed from two rows of tracks.csv: their rounding adds up, the rotation's times the
+        # lever arm.
         if m.type == "TRANSFORM":
             # T_crf_tool = inv(T_cam1_crf) T_cam1_tool
-            _assert_close(m.R, Rr.T @ R, 1e-6, f"R_crf_tool in frame {f}")
-            _assert_close(m.t, Rr.T @ (t - tr), 1e-4, f"t_crf_tool in frame {f}")
+            _assert_close(m.R, Rr.T @ R, 2 * CSV_ROT, f"R_crf_tool in frame {f}")
+            _assert_close(m.t, Rr.T @ (t - tr), 2 * CSV_MM + CSV_ROT * np.linalg.norm(t - tr), f"t_crf_tool in frame {f}")
         else:
-            _assert_close(m.xyz, Rr.T @ (tip - tr), 1e-4, f"tip in the CRF in frame {f}")
+            _assert_close(m.xyz, Rr.T @ (tip - tr), 2 * CSV_MM + CSV_ROT * np.linalg.norm(tip - tr),
+                          f"tip in the CRF in frame {f}")
+
+
+def test_real_time_is_causal_and_paced(servers, tmp_path):
+    """In real time no message leaves before its frame's exposures are over (camera 2's ends
+    7.5 ms after camera 1's mid-exposure, the timestamp), and the stream takes the scenario's
+    time: at 20 Hz, 30 frames take 1.5 s, where the machine needs about 0.6 s."""
+    p = tmp_path / "slow.toml"
+    p.write_text('base = "default"\nframe_rate_hz = 20.0\n')
+    srv = servers(str(p), "--frames", "30")
+    r = Reader(srv.port)
+    arrivals, msgs = [], []
+    while (m := r.read()) is not None:
+        arrivals.append(time.time())
+        msgs.append(m)
+    rc, out, err = srv.finish()
+    assert rc == 0, err
+    lat = np.array(arrivals) - np.array([m.timestamp for m in msgs])
+    # 1 ms: the server reads the wall clock once, at the start, and follows it with perf_counter
+    assert lat.min() > 0.0075 - 1e-3, lat.min()
+    stamps = sorted({m.timestamp for m in msgs})
+    frames = (np.array(stamps) - stamps[0]) * 20.0
+    np.testing.assert_allclose(frames, np.round(frames), atol=20.0 * TIMESTAMP_S)  # whole frames of 1/20 s
+    # the frames sent span at least 20 of the 30 (a loaded machine may drop some), and their
+    # arrivals as long, less what the latency varies (0.2 s on a loaded machine at most)
+    assert stamps[-1] - stamps[0] >= 20 / 20.0
+    assert arrivals[-1] - arrivals[0] > stamps[-1] - stamps[0] - 0.2
+    r.close()
 
 
 # --- clients, stop, errors ---------------------------------------------------------------------
