@@ -129,7 +129,7 @@ def default_workers(frames: int) -> int:
 def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, backend: str | None = None,
                      workers: int = 0, progress: bool = True) -> RenderSummary:
     """Render ``scenario`` into the image set ``out_dir`` (see ``imageset``)."""
-    from tqdm import tqdm
+    from tracksynth.progress import Progress
 
     from .gl import select_backend
 
@@ -150,7 +150,7 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
     t0 = time.perf_counter()
     frames = range(scenario.frames)
     counts = []
-    bar = tqdm(total=scenario.frames, unit="pair", desc="render", delay=1.0, disable=None if progress else True)
+    bar = Progress(scenario.frames, "frames", "render", enabled=progress)
     pool = None
     try:
         if workers == 1:

@@ -43,7 +43,6 @@ import json
 import math
 import os
 import re
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -175,8 +174,10 @@ def load_spec(source, *, quick: bool = False) -> SweepSpec:
                 raise SweepError(f"{p}: not valid TOML: {exc}") from None
             try:
                 spec = _from_dict(data, p)
+                cells(spec)  # validates every axis and cell
             except SweepError as exc:
                 raise SweepError(f"{p}: {exc}") from None
+            return spec
     cells(spec)  # validates every axis and cell
     return spec
 
@@ -667,12 +668,9 @@ def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, 
             for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker",
                          "distributed.core", "distributed.http.proxy"):
                 logging.getLogger(name).setLevel(logging.ERROR)
-            try:
-                import bokeh  # noqa: F401  the dashboard needs it
+            import importlib.util
 
-                dash = ":0"
-            except ImportError:
-                dash = None
+            dash = ":0" if importlib.util.find_spec("bokeh") else None  # the dashboard needs bokeh
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                    dashboard_address=dash, memory_limit=0, silence_logs=logging.ERROR)
             client = Client(cluster)
@@ -720,7 +718,7 @@ class _progress:
     """A tqdm bar on a terminal, else a line every few seconds (no carriage returns in logs)."""
 
     def __init__(self, total: int, done: int, enabled: bool):
-        from .progress import Progress
+        from tracksynth.progress import Progress
 
         self._p = Progress(total, "cells", "sweep", initial=done, enabled=enabled)
 

@@ -27,8 +27,6 @@ def axis_scalar(values) -> tuple[np.ndarray, str]:
 
 def cell_table(result):
     """Per (cell, tool): the axis values and the means over repeats."""
-    import pandas as pd
-
     t = result.table
     if not len(t):
         return t

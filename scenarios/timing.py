@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -351,13 +350,15 @@ HEADER = ["key", "where", "paper_says", "paper_value", "paper_location", "reprod
 
 def reproduce(step: float = 1.0, progress: bool = False) -> tuple[list[list[str]], dict]:
     """Evaluate every claim with every model. Returns the table rows and the raw values."""
-    from tqdm import tqdm
-
+    from tracksynth.progress import Progress
     from tracksynth.scenarios._report import fmt, fmt_point
 
     results: dict = {}
-    for claim in tqdm(CLAIMS, desc="timing claims", file=sys.stderr, disable=not progress):
+    bar = Progress(len(CLAIMS), "claims", "timing", enabled=progress)
+    for claim in CLAIMS:
         results[claim.key] = {m: evaluate(claim, m, step) for m in MODELS}
+        bar.update(1)
+    bar.close()
     rows = []
     for claim in CLAIMS:
         r = results[claim.key]

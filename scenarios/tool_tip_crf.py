@@ -20,7 +20,6 @@ Choices the paper leaves open (:data:`CHOICES`, also written into the report):
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 
@@ -237,10 +236,10 @@ def _test2_centred_on_mu0(err, C):
 def reproduce(orientations: int = 100, samples: int = 2000, seed: int = 0, tools=TOOLS, workers: int = 1,
               progress: bool = False) -> list[CaseResult]:
     """Run the cases of Tables 1 and 2 (of ``tools``), in table order."""
-    from tqdm import tqdm
+    from tracksynth.progress import Progress
 
     todo = cases(tools)
-    bar = tqdm(total=len(todo), desc="tool-tip-crf cases", file=sys.stderr, disable=not progress)
+    bar = Progress(len(todo), "cases", "tool-tip-crf", enabled=progress)
     try:
         if workers <= 1:
             results = []

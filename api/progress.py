@@ -25,7 +25,8 @@ class Progress:
     enabled : bool
         False: say nothing.
     every_s : float
-        Seconds between two lines when not on a terminal.
+        Seconds between two lines when not on a terminal (``TRACKSYNTH_PROGRESS_EVERY_S`` in the
+        environment changes it).
     stream : file, optional
         Default: standard error.
     """
@@ -35,7 +36,9 @@ class Progress:
         self.total, self.unit, self.desc = int(total), unit, desc
         self.n = int(initial)
         self.enabled = enabled
-        self.every_s = every_s
+        import os
+
+        self.every_s = float(os.environ.get("TRACKSYNTH_PROGRESS_EVERY_S", every_s))
         self.stream = stream if stream is not None else sys.stderr
         self._t0 = self._last = time.monotonic()
         self._n0 = self.n
