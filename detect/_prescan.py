@@ -42,16 +42,13 @@ class Mosaic:
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Runs of True along the last axis of a (K, N) mask: (row, start, exclusive end) each."""
     k, n = mask.shape
-    nz = np.flatnonzero(mask)
-    if nz.size == 0:
-        e = np.zeros(0, np.int64)
-        return e, e, e
-    # Index as if each row had one more (False) column, so no run continues across rows.
-    g = nz + nz // n
-    brk = np.flatnonzero(np.diff(g) != 1)
-    first = g[np.concatenate([[0], brk + 1])]
-    last = g[np.concatenate([brk, [g.size - 1]])]
-    return first // (n + 1), first % (n + 1), last % (n + 1) + 1
+    # Each row padded with a False column on either side, so that runs start and end (in pairs,
+    # in order) where neighbours differ and no run continues across rows.
+    m = np.zeros((k, n + 2), np.int8)
+    m[:, 1:-1] = mask
+    edge = np.flatnonzero(m[:, 1:] != m[:, :-1])
+    start, end = edge[0::2], edge[1::2]
+    return start // (n + 1), start % (n + 1), end % (n + 1)
 
 
 def candidate_boxes(image: np.ndarray, level: float, row_max: np.ndarray | None = None) -> np.ndarray:
@@ -90,12 +87,13 @@ def pack(image: np.ndarray, boxes: np.ndarray) -> Mosaic:
     wm = int(starts[-1] + widths[-1])
     hm = int(heights.max())
     mosaic = np.zeros((hm, wm), image.dtype)
-    valid = np.zeros((hm, wm), bool)
-    x_off = np.zeros(wm, np.int64)
-    y_off = np.zeros(wm, np.int64)
-    for (y0, y1, x0, x1), c in zip(boxes.tolist(), starts.tolist()):
-        mosaic[: y1 - y0, c:c + x1 - x0] = image[y0:y1, x0:x1]
-        valid[: y1 - y0, c:c + x1 - x0] = True
-        x_off[c:c + x1 - x0] = x0 - c
-        y_off[c:c + x1 - x0] = y0
+    for (y0_, y1_, x0_, x1_), c in zip(boxes.tolist(), starts.tolist()):
+        mosaic[: y1_ - y0_, c:c + x1_ - x0_] = image[y0_:y1_, x0_:x1_]
+    # Per mosaic column: its box (the padding column after a box is no box's), offsets and height.
+    owner = np.repeat(np.arange(boxes.shape[0]), widths + 1)[:wm]
+    box_col = np.ones(wm, bool)
+    box_col[starts[1:] - 1] = False
+    x_off = np.where(box_col, (x0 - starts)[owner], 0)
+    y_off = np.where(box_col, y0[owner], 0)
+    valid = (np.arange(hm)[:, None] < np.where(box_col, heights[owner], 0)[None, :])
     return Mosaic(mosaic, valid, x_off, y_off, False, shared)

@@ -29,7 +29,7 @@ import numpy as np
 
 from tracksynth.scene import Camera
 
-from .sphere import _jacobian, silhouette_shape, t_squared_from_area
+from .sphere import _jacobian, t_squared_from_area
 
 #: Variance of the box filter of one pixel, px^2: the moments of a box-sampled image exceed the
 #: continuous shape's by this much on each axis (sum over pixel centres ~ integral of the
@@ -86,15 +86,22 @@ def expected_covariance(uv_px: np.ndarray, camera: Camera, area_px: np.ndarray |
     uv = np.atleast_2d(np.asarray(uv_px, dtype=float))
     pe = camera.undistort_pixels(uv)
     jac = _jacobian(camera, pe)
+    j00, j01, j10, j11 = jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0], jac[..., 1, 1]
     if area_px is None:
         t2 = np.full(uv.shape[0], 1e-6)
     else:
-        t2 = t_squared_from_area(pe, np.asarray(area_px, dtype=float) / np.abs(np.linalg.det(jac)))
+        t2 = t_squared_from_area(pe, np.asarray(area_px, dtype=float) / np.abs(j00 * j11 - j01 * j10))
         t2 = np.where(np.isfinite(t2) & (t2 > 0), t2, 1e-6)
-    ell = silhouette_shape(pe, t2)
-    a, b = ell.semi_axes[..., 0], ell.semi_axes[..., 1]
-    c, s = np.cos(ell.angle_rad), np.sin(ell.angle_rad)
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-    # A filled ellipse of semi-axes a, b has second moments a^2 / 4 and b^2 / 4.
-    cov_n = (rot * (np.stack([a * a, b * b], -1) / 4.0)[..., None, :]) @ np.swapaxes(rot, -1, -2)
-    return jac @ cov_n @ np.swapaxes(jac, -1, -2)
+    # The silhouette's moments, as silhouette_shape gives its axes: semi-axes a (radial) and b,
+    # b^2 = t^2 / (1 - t^2) and a^2 - b^2 = b^2 rho_e^2 (1 - t^2); a filled ellipse has second
+    # moments a^2 / 4 and b^2 / 4, so cov_n = b^2 / 4 (I + (1 - t^2) p_e p_e^T), and through the
+    # pixel map J cov_n J^T, written out per entry.
+    one = 1.0 - t2
+    q = 0.25 * t2 / one
+    g0 = j00 * pe[..., 0] + j01 * pe[..., 1]  # J p_e
+    g1 = j10 * pe[..., 0] + j11 * pe[..., 1]
+    out = np.empty(uv.shape[:-1] + (2, 2))
+    out[..., 0, 0] = q * (j00 * j00 + j01 * j01 + one * g0 * g0)
+    out[..., 1, 1] = q * (j10 * j10 + j11 * j11 + one * g1 * g1)
+    out[..., 0, 1] = out[..., 1, 0] = q * (j00 * j10 + j01 * j11 + one * g0 * g1)
+    return out

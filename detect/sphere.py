@@ -144,15 +144,18 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
     pe = np.asarray(centre_xy, dtype=float)
     an = np.asarray(area_n, dtype=float) / np.pi
     rho_e2 = (pe * pe).sum(-1)
-    t2 = np.zeros(np.broadcast_shapes(an.shape, rho_e2.shape))
     with np.errstate(invalid="ignore", divide="ignore"):
-        for _ in range(iterations):  # contraction factor ~1.5 t^2: a few steps for markers
-            one = 1.0 - t2
-            new = an * one ** 1.5 / np.sqrt(1.0 + rho_e2 * one * one - t2)
-            done = np.all(np.abs(new - t2) <= 1e-14 * np.abs(new))
-            t2 = new
+        # The first step from t^2 = 0 in closed form; then the contraction (factor ~1.5 t^2): a
+        # few steps for markers.
+        t2 = np.broadcast_to(an / np.sqrt(1.0 + rho_e2), np.broadcast_shapes(an.shape, rho_e2.shape))
+        done = not (t2 != 0).any()
+        for _ in range(iterations - 1):
             if done:
                 break
+            one = 1.0 - t2
+            new = an * one ** 1.5 / np.sqrt(1.0 + rho_e2 * one * one - t2)
+            done = (np.abs(new - t2) <= 1e-14 * np.abs(new)).all()
+            t2 = new
         one = 1.0 - t2
         resid = t2 * np.sqrt(1.0 + rho_e2 * one * one - t2) / one ** 1.5 - an
         bad = ~(np.isfinite(t2) & (t2 >= 0) & (t2 < 0.5) & (np.abs(resid) <= 1e-9 * np.maximum(an, 1e-300)))
