@@ -16,6 +16,7 @@ _MODULES = {
     "fle-ttre": "fle_ttre",
     "volume-accuracy": "volume_accuracy",
     "calibration-error": "calibration_error",
+    "detector-tuning": "detector_tuning",
 }
 
 
