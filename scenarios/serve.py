@@ -358,7 +358,7 @@ class _Stop:
         self.signal: str | None = None
         self._old = {}
 
-    def __bool__(self):
+    def is_set(self) -> bool:
         return self.signal is not None
 
     def _handler(self, signum, frame):
@@ -401,8 +401,8 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
         Receives one line per client event.
     on_listen : callable(port), optional
         Called once the socket listens and the renderer is ready.
-    stop : object, optional
-        Anything whose truth ends the stream (default: SIGINT and SIGTERM, in the main thread).
+    stop : threading.Event or anything with ``is_set()``, optional
+        Ends the stream when set (by default SIGINT and SIGTERM do, in the main thread).
 
     Returns
     -------
@@ -437,6 +437,7 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
     stats = ServeStats()
     own_stop = stop is None
     stop = _Stop().install() if own_stop else stop
+    stopped = stop.is_set
     renderer = Renderer(backend)
     try:
         with Clients(host, port, log) as net:
@@ -447,16 +448,16 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
             frame_messages(result, time.time(), reference)
             if on_listen is not None:
                 on_listen(net.port)
-            while wait_for_client and not net.n and not stop:
+            while wait_for_client and not net.n and not stopped():
                 net.poll(POLL_S)
             mono0, epoch0 = time.perf_counter(), time.time()
             pass_ = 0
-            while not stop:
+            while not stopped():
                 stats.passes += 1
                 offset = pass_ * period_s
                 start_of_pass = True
                 for i, k in enumerate(frames):
-                    if stop:
+                    if stopped():
                         break
                     due = None
                     if speed > 0:
@@ -467,9 +468,9 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
                             stats.dropped += 1
                             net.poll(0)
                             continue
-                        while not stop and (wait := due - time.perf_counter()) > 0:
+                        while not stopped() and (wait := due - time.perf_counter()) > 0:
                             net.poll(min(wait, POLL_S))
-                        if stop:
+                        if stopped():
                             break
                     t0 = time.perf_counter()
                     f = next(ts.render_frames(s, [k], renderer=renderer))
@@ -493,10 +494,10 @@ def serve(scenario, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, rate_h
                     break
                 pass_ += 1
             stats.seconds = time.perf_counter() - mono0
-            if stop:  # a signal that comes after the last frame does not make the run a stopped one
+            if stopped():  # (a signal after the last frame does not make the run a stopped one)
                 stats.stopped_by = getattr(stop, "signal", None) or "stop"
             deadline = time.perf_counter() + FLUSH_S
-            while net.pending() and not stop and time.perf_counter() < deadline:
+            while net.pending() and not stopped() and time.perf_counter() < deadline:
                 net.poll(POLL_S)
             stats.clients_served = net.served
     finally:

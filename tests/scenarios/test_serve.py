@@ -426,3 +426,82 @@ def test_tool_name_longer_than_a_device_name(servers, tmp_path):
     rc, _, err = srv.finish()
     assert rc == 2
     assert "device name at most 20" in _one_line(err)
+
+
+# --- the parts, in process ---------------------------------------------------------------------
+
+def test_a_client_that_stops_reading_is_dropped_and_the_others_are_not(monkeypatch):
+    from tracksynth.scenarios import serve
+
+    monkeypatch.setattr(serve, "MAX_PENDING_BYTES", 256 * 1024)
+    log = []
+    with serve.Clients("127.0.0.1", 0, log.append) as net:
+        reader = socket.create_connection(("127.0.0.1", net.port))
+        stuck = socket.socket()
+        stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stuck.connect(("127.0.0.1", net.port))
+        deadline = time.monotonic() + 5
+        while net.n < 2 and time.monotonic() < deadline:
+            net.poll(0.05)
+        assert net.n == 2
+        reader.setblocking(False)
+        chunk = bytes(range(256)) * 256  # 64 KiB
+        received = bytearray()
+        sent = 0
+        for _ in range(400):  # 25 MiB: more than any kernel buffers hold for the stuck one
+            net.broadcast(chunk)
+            sent += len(chunk)
+            for _ in range(50):
+                net.poll(0)
+                try:
+                    received += reader.recv(1 << 20)
+                except BlockingIOError:
+                    if net.pending() == 0 or net.n == 1:
+                        break
+        deadline = time.monotonic() + 5
+        while len(received) < sent and time.monotonic() < deadline:
+            net.poll(0.01)
+            try:
+                received += reader.recv(1 << 20)
+            except BlockingIOError:
+                pass
+        assert net.n == 1
+        assert any("not reading" in line for line in log), log
+        assert len(received) == sent and received == chunk * (sent // len(chunk))
+        reader.close()
+        stuck.close()
+
+
+def _pose(name, status, R=None, t=(1.0, 2.0, 3.0)):
+    from tracksynth.triangulate.track import ToolPose
+
+    R = np.eye(3) if R is None else R
+    return ToolPose(name, R, np.array(t, float), np.array(t, float) + 10.0, 0.1, 4, status, np.arange(4))
+
+
+def test_which_tools_are_sent():
+    from tracksynth.scenarios.serve import frame_messages
+    from tracksynth.triangulate import ToolStatus
+    from tracksynth.triangulate.track import TrackResult, _relative_to
+
+    nan = np.full((3, 3), np.nan)
+    tools = {"ok": _pose("ok", ToolStatus.OK), "partial": _pose("partial", ToolStatus.PARTIAL | ToolStatus.SYMMETRIC),
+             "lost": _pose("lost", ToolStatus.NOT_FOUND, nan, (np.nan,) * 3),
+             "badfit": _pose("badfit", ToolStatus.REGISTRATION)}
+    res = TrackResult(tools, np.zeros((0, 3)), np.zeros((0, 2), int), np.zeros((0, 2)), np.zeros(0, bool), np.zeros(2, int))
+
+    def devices(data):
+        out = []
+        while data:
+            m = Message(data[:58], data[58:58 + HEADER.unpack(data[:58])[5]])
+            out.append((m.type, m.device))
+            data = data[58 + len(m.body):]
+        return out
+
+    assert devices(frame_messages(res, 1.8e9)) == [("TRANSFORM", "ok"), ("POSITION", "ok_tip"),
+                                                  ("TRANSFORM", "partial"), ("POSITION", "partial_tip")]
+    # relative to a reference: the reference is not sent; while it is lost, nothing is
+    rel = TrackResult(_relative_to(tools, "ok"), *list(res.__dict__.values())[1:6], reference="ok")
+    assert devices(frame_messages(rel, 1.8e9, "ok")) == [("TRANSFORM", "partial"), ("POSITION", "partial_tip")]
+    rel = TrackResult(_relative_to(tools, "lost"), *list(res.__dict__.values())[1:6], reference="lost")
+    assert frame_messages(rel, 1.8e9, "lost") == b""
