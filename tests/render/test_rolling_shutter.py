@@ -110,6 +110,47 @@ def test_each_row_is_the_global_shutter_image_of_its_own_window(renderer):
     assert rolling.sum() == pytest.approx(reference.sum(), rel=1e-6)
 
 
+def test_rows_with_an_occluding_body_are_the_global_shutter_rows_too(renderer):
+    """The same with a tool body in front of half a marker (bodies are drawn per row, at the row's
+    own instants, as occluders) and a stray spot that does not move."""
+    from tracksynth.render.frames import _poses_cam
+    from tracksynth.render.renderer import Bodies
+    from tracksynth.scene import Stray, ToolBody
+
+    body = ToolBody("box", (12.0, 70.0, 2.0), Pose(t_mm=(38.0, 0.0, 20.0)))  # over the +x markers' edge
+    tool = MarkerTool("shaded", builtin_tool("tool1").markers_mm, tip_mm=(0.0, -85.0, 0.0), body=body)
+    sc = _scenario(Linear(Pose((np.pi, 0.0, 0.0), (150.0, 40.0, 1300.0)), (-700.0, 900.0, 0.0), (0.4, 0.0, 1.5)),
+                   readout_s=15e-3, tool=tool, supersampling=4).replace(strays=(Stray((-150.0, 60.0, 1200.0), 3.0),))
+    cam = RIG.camera1
+    timing = frame_timing(sc, 0, 0)
+    t = instants(timing.t_exposure_start_s, timing.exposure_s, 8)
+    t_rows = t[None, :] + ROW_DELAY(15e-3) * np.arange(cam.height_px)[:, None]
+    (R, p), = _poses_cam(sc, 0, t_rows)
+    C = np.einsum("...ij,nj->...ni", R, tool.markers) + p[..., None, :]
+    C = np.concatenate([C, np.broadcast_to(np.array(sc.strays[0].position_mm), t_rows.shape + (1, 3))], axis=-2)
+    mesh = body.trimesh()
+    V = np.einsum("...ij,nj->...ni", R, np.asarray(mesh.vertices)) + p[..., None, :]
+    radius, bright = np.array([5.75] * 4 + [3.0]), np.ones(5)
+    rolling, _ = renderer.coverage(cam, Spheres(C, radius, bright), Bodies(((V, np.asarray(mesh.faces)),)),
+                                   supersampling=4)
+    rows = np.nonzero(rolling.sum(axis=1))[0]
+    reference = np.zeros_like(rolling)
+    for r in range(rows.min() - 2, rows.max() + 3):
+        reference[r] = renderer.coverage(cam, Spheres(C[r], radius, bright), Bodies(((V[r], np.asarray(mesh.faces)),)),
+                                         supersampling=4)[0][r]
+    # Bodies are clipped to each tile's box, and the box of a row-by-row render differs from the
+    # rolling render's: a supersample lying exactly on an edge the clipping made may fall on
+    # either side of it. So: equal to rounding but for single supersamples of single instants,
+    # 1 / (s^2 n) each, in a handful of pixels.
+    diff = np.abs(rolling - reference)
+    one_sample = 1.0 / (4 * 4 * 8)
+    assert diff.max() <= one_sample + 1e-6
+    assert np.count_nonzero(diff > 1e-6) <= 3
+    # and the body does hide part of a marker: less light than without it
+    bare, _ = renderer.coverage(cam, Spheres(C, radius, bright), supersampling=4)
+    assert rolling.sum() < bare.sum() - 5.0
+
+
 @pytest.mark.parametrize("velocity_mm_s, readout_s", [
     ((1200.0, 0.0, 0.0), 10e-3),      # across the rows
     ((0.0, 1000.0, 0.0), 15e-3),      # along the readout: the fixed point matters (rows move while read)
