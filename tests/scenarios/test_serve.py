@@ -260,7 +260,9 @@ def test_poses_equal_track(image_set, servers):
     transforms = [m for m in msgs if m.type == "TRANSFORM"]
     positions = [m for m in msgs if m.type == "POSITION"]
     assert len(transforms) >= 50
-    assert len(msgs) == 2 * len(transforms)
+    # each TRANSFORM is followed by its tool's tip
+    assert [m.device for m in positions] == [m.device + "_tip" for m in transforms]
+    assert all(a.type == "TRANSFORM" and b is p for a, b, p in zip(msgs[::2], msgs[1::2], positions))
 
     frames = _frames_of(msgs, capture)
     expected_sent = sorted((f, tool) for (f, tool), r in tracks.items() if _sent(r))
