@@ -2,7 +2,8 @@
 
 One step = detect blobs in both 1280x1024 images (:func:`tracksynth.detect.detect_blobs`),
 undistort, match along epipolar lines, triangulate, identify the tools and register them
-(:class:`tracksynth.triangulate.Tracker`). Goal (issue 4): at least 250 pairs per second.
+(:class:`tracksynth.triangulate.Tracker`). Goal (issue 11): at least 400 pairs per second frame by
+frame (issue 4 asked for 250).
 
 The frames are realistic and exact: the four built-in tools (16 markers, 11.5 mm spheres) plus two
 stray reflections, moving smoothly through the Vega-like rig's working volume at 1.0-2.2 m, drawn
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import platform
 import time
 import warnings
 
@@ -97,16 +99,25 @@ def main(argv=None) -> None:
         # Continuity needs a start: the first frame's true poses, as after an initialisation.
         tracker.reset({n: truth[0][n] for n in NAMES})
 
+    cpu = {}
+
     def best_rate(fn):
-        rates = []
+        # Wall time, and this thread's CPU time: on a shared machine the CPU figure is what a
+        # quiet machine would show (waiting for a core does not count), the wall one what this run saw.
+        rates, cpu_rates = [], []
         for _ in range(args.repeat):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             out = fn()
+            cpu_rates.append(len(frames) / max(time.thread_time() - c, 1e-9))
             rates.append(len(frames) / (time.perf_counter() - t))
+        cpu[fn] = max(cpu_rates)
         return max(rates), out
 
     tracker = Tracker(rig, catalog)
-    r_detect, dets = best_rate(lambda: [detect_pair(p) for p in frames])
+    def detect_all():
+        return [detect_pair(p) for p in frames]
+
+    r_detect, dets = best_rate(detect_all)
 
     def per_frame():
         prime(tracker)
@@ -136,10 +147,13 @@ def main(argv=None) -> None:
     print(f"blobs per pair: {n_blobs:.1f} (16 markers and 2 strays in each camera)")
     print(f"tools found: {found}/{len(frames) * len(NAMES)}, flagged beyond SYMMETRIC: {flagged}, "
           f"position error RMS {np.sqrt(np.mean(np.square(errs))):.3f} mm, max {np.max(errs):.3f} mm")
-    print(f"detect both cameras only:        {r_detect:7.0f} pairs/s")
-    print(f"track only (from centroids):     {r_track:7.0f} pairs/s")
-    print(f"detect + track, frame by frame:  {r_one:7.0f} pairs/s   (goal >= 250)")
-    print(f"detect + track_frames, batched:  {r_batch:7.0f} pairs/s")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
+          f"{os.getloadavg()[0]:.2f}; one thread; best of {args.repeat} passes over {len(frames)} pairs")
+    print(f"{'':33s} {'wall':>7s} {'CPU':>7s}  pairs/s")
+    print(f"detect both cameras only:        {r_detect:7.0f} {cpu[detect_all]:7.0f}")
+    print(f"track only (from centroids):     {r_track:7.0f} {cpu[track_only]:7.0f}")
+    print(f"detect + track, frame by frame:  {r_one:7.0f} {cpu[per_frame]:7.0f}   (goal >= 400)")
+    print(f"detect + track_frames, batched:  {r_batch:7.0f} {cpu[batched]:7.0f}")
 
 
 if __name__ == "__main__":

@@ -57,12 +57,10 @@ def epipolar_distance(F, uv1, uv2, metric: str = "sampson") -> np.ndarray:
     F = np.asarray(F, dtype=np.float64)
     a = np.asarray(uv1, dtype=np.float64).reshape(-1, 2)
     b = np.asarray(uv2, dtype=np.float64).reshape(-1, 2)
-    x1 = np.c_[a, np.ones(len(a))]
-    x2 = np.c_[b, np.ones(len(b))]
-    l2 = x1 @ F.T          # (N1, 3): epipolar lines in image 2, F x1
-    l1 = x2 @ F            # (N2, 3): epipolar lines in image 1, F^T x2
-    alg = x2 @ l2.T        # (N2, N1): x2^T F x1
-    alg = alg.T            # (N1, N2)
+    # Homogeneous x = (u, v, 1) without building the arrays: F x = F[:, :2] (u, v) + F[:, 2].
+    l2 = a @ F[:, :2].T + F[:, 2]          # (N1, 3): epipolar lines in image 2, F x1
+    l1 = b @ F[:2, :] + F[2, :]            # (N2, 3): epipolar lines in image 1, F^T x2
+    alg = l2[:, :2] @ b.T + l2[:, 2:]      # (N1, N2): x2^T F x1
     n2 = np.sum(l2[:, :2] ** 2, axis=1)[:, None]   # |(F x1)_12|^2, per row
     n1 = np.sum(l1[:, :2] ** 2, axis=1)[None, :]   # |(F^T x2)_12|^2, per column
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -247,13 +247,11 @@ def _projection_jacobian(camera: Camera, R: np.ndarray, t: np.ndarray, X: np.nda
     """Ideal pixel Jacobian d(u, v)/dX (N, 2, 3) of ``K (R X + t)`` and the depth (N,)."""
     Xc = X @ R.T + t
     z = Xc[:, 2]
-    jn = np.zeros((len(X), 2, 3))
-    jn[:, 0, 0] = 1.0 / z
-    jn[:, 1, 1] = 1.0 / z
-    jn[:, 0, 2] = -Xc[:, 0] / z ** 2
-    jn[:, 1, 2] = -Xc[:, 1] / z ** 2
-    jn *= np.array([camera.fx_px, camera.fy_px])[None, :, None]
-    return jn @ R, z
+    # d(f x / z)/dX = f / z (R[0] - (x / z) R[2]), likewise for y: no (N, 2, 3) matrix product.
+    J = np.empty((len(X), 2, 3))
+    J[:, 0] = (camera.fx_px / z)[:, None] * (R[0] - (Xc[:, 0] / z)[:, None] * R[2])
+    J[:, 1] = (camera.fy_px / z)[:, None] * (R[1] - (Xc[:, 1] / z)[:, None] * R[2])
+    return J, z
 
 
 def triangulation_jacobian(rig: StereoRig, uv1_px, uv2_px, method: str = "optimal",
@@ -292,8 +290,14 @@ def _jacobian_from_ideal(geo: StereoGeometry, a: np.ndarray, b: np.ndarray, X: n
     J1, z1 = _projection_jacobian(rig.camera1, np.eye(3), np.zeros(3), X)
     J2, z2 = _projection_jacobian(rig.camera2, geo.R, geo.T, X)
     J = np.concatenate([J1, J2], axis=1)                                   # (N, 4, 3)
-    w = np.ones((len(X), 4)) if method == "optimal" else np.repeat(np.stack([z1, z2], 1) ** 2, 2, axis=1)
-    w = w / w.max(axis=1, keepdims=True)
+    if method == "optimal":
+        w = np.ones((len(X), 4))
+    else:
+        z1, z2 = z1 * z1, z2 * z2
+        top = np.maximum(z1, z2)
+        w = np.empty((len(X), 4))
+        w[:, 0] = w[:, 1] = z1 / top
+        w[:, 2] = w[:, 3] = z2 / top
     JtW = np.swapaxes(J, 1, 2) * w[:, None, :]                              # (N, 3, 4)
     G = np.linalg.solve(JtW @ J, JtW)                                       # d X / d ideal pixels
     if not (rig.camera1.has_distortion or rig.camera2.has_distortion):
