@@ -260,7 +260,8 @@ def test_poses_equal_track(image_set, servers):
     transforms = [m for m in msgs if m.type == "TRANSFORM"]
     positions = [m for m in msgs if m.type == "POSITION"]
     assert len(transforms) >= 50
-    # each TRANSFORM is followed by its tool's tip
+    # each TRANSFORM is followed by its tool's tip, and nothing else is sent
+    assert len(msgs) == 2 * len(transforms)
     assert [m.device for m in positions] == [m.device + "_tip" for m in transforms]
     assert all(a.type == "TRANSFORM" and b is p for a, b, p in zip(msgs[::2], msgs[1::2], positions))
 
