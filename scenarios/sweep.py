@@ -560,6 +560,7 @@ class SweepRun:
     workers: int
     scheduler: str
     dashboard: str | None = None
+    completed_s: list = field(default_factory=list)  # when each task run here finished, s from the start
 
 
 def run(spec_or_path, out=None, workers: int | None = None, scheduler: str = "local", *, resume: bool = False,
@@ -612,6 +613,7 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
         n_workers = _workers(workers, len(todo))
         reused = len(tasks) - len(todo)
         dashboard = None
+        completed: list = []
         bar = _progress(len(tasks), reused, progress)
         try:
             def finish(t: Task, result: dict):
@@ -620,6 +622,7 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
                 if folder:
                     folder.write_cell(entry)
                 done[t.key] = entry
+                completed.append(time.perf_counter() - t0)
                 bar.update(1)
 
             if todo and scheduler == "none":
@@ -639,7 +642,7 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
         seconds = time.perf_counter() - t0
         result = SweepRun(table, None, details, spec, seconds, len(todo), reused,
                           (1 if scheduler == "none" else n_workers) if todo else 0,
-                          scheduler, dashboard)
+                          scheduler, dashboard, completed)
         if folder:
             result.out = folder.finish(result)
         return result
@@ -662,6 +665,7 @@ def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, 
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
+    has_dashboard = False
     with dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
                           "distributed.scheduler.allowed-failures": max(3, retries + 1)}):
         if scheduler == "local":
@@ -670,7 +674,8 @@ def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, 
                 logging.getLogger(name).setLevel(logging.ERROR)
             import importlib.util
 
-            dash = ":0" if importlib.util.find_spec("bokeh") else None  # the dashboard needs bokeh
+            has_dashboard = importlib.util.find_spec("bokeh") is not None  # the dashboard needs bokeh
+            dash = ":0"  # a free port: the scheduler's HTTP server starts in any case
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                    dashboard_address=dash, memory_limit=0, silence_logs=logging.ERROR)
             client = Client(cluster)
@@ -681,10 +686,11 @@ def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, 
                 raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         try:
             link = None
-            try:
-                link = client.dashboard_link if (cluster is None or cluster.dashboard_link) else None
-            except Exception:  # no dashboard
-                link = None
+            if cluster is None or has_dashboard:
+                try:
+                    link = client.dashboard_link
+                except Exception:  # no dashboard
+                    link = None
             if link:
                 bar.note(f"dashboard: {link}")
             by_future = {}
