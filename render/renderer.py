@@ -8,6 +8,10 @@ fills the whole atlas; the mean of each tile's supersamples (an exact box filter
 averaged over the instants is the marker coverage of those pixels, which the sensor model turns
 into electrons and digital numbers. Only regions of interest around markers are ever rasterised.
 
+A rolling shutter exposes every row over its own window: the tile is then drawn once per row it
+covers, at that row's instants, and only that row's strip of it is kept, so each row is exactly
+the global-shutter image of its window.
+
 The image is in OpenCV pixel convention; all projection (distortion included) is done here in
 numpy with the camera model, and OpenGL only fills triangles (see ``glcamera``).
 """
@@ -37,7 +41,8 @@ class RenderError(TracksynthError):
 class Spheres:
     """Spheres to draw in one camera over one exposure.
 
-    centres_mm : (n_instants, K, 3) camera frame; radius_mm : (K,); brightness : (K,) relative.
+    centres_mm : (n_instants, K, 3) camera frame, or (height_px, n_instants, K, 3) for a rolling
+    shutter (row r's own instants); radius_mm : (K,); brightness : (K,) relative.
     """
 
     centres_mm: np.ndarray
@@ -47,7 +52,8 @@ class Spheres:
 
 @dataclass(frozen=True)
 class Bodies:
-    """Occluders: per body, vertices (n_instants, V, 3) in the camera frame and faces (F, 3)."""
+    """Occluders: per body, vertices (n_instants, V, 3) in the camera frame, or
+    (height_px, n_instants, V, 3) for a rolling shutter, and faces (F, 3)."""
 
     items: tuple = ()
 
