@@ -562,6 +562,8 @@ def serve_command(args) -> str:
 
 def summary_line(st: ServeStats) -> str:
     how = f"stopped by {st.stopped_by}" if st.stopped_by else "done"
+    if not st.frames:
+        return f"tracksynth serve: {how}: no frame sent" + ("" if st.clients_served else " (no client connected)")
     parts = [f"tracksynth serve: {how}: {st.frames} frames in {st.seconds:.1f} s ({st.rate_hz:.1f} frames/s"
              + (f", {st.dropped} dropped" if st.dropped else "") + ")",
              f"{st.messages_bytes} bytes to {st.clients_served} client{'s' if st.clients_served != 1 else ''}"]

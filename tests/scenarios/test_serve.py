@@ -383,11 +383,13 @@ def test_signal_ends_it_cleanly(servers, sig):
     streaming = servers("--loop", "--frames", "10")
     r = Reader(streaming.port)
     r.read_n(6)
-    for srv in (waiting, streaming):
+    name = signal.Signals(sig).name
+    for srv, says in ((waiting, f"tracksynth serve: stopped by {name}: no frame sent (no client connected)"),
+                      (streaming, f"tracksynth serve: stopped by {name}: ")):
         srv.proc.send_signal(sig)
         rc, out, err = srv.finish(timeout=10)
         assert rc == 0, err
-        assert _one_line(out).startswith(f"tracksynth serve: stopped by {signal.Signals(sig).name}:")
+        assert _one_line(out).startswith(says), out
         assert "Traceback" not in err
         with pytest.raises(ProcessLookupError):
             os.kill(srv.proc.pid, 0)
