@@ -15,6 +15,7 @@ drop out as phantoms), and register each tool's definition to its points
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -92,6 +93,9 @@ class TrackerSettings:
             raise TrackError(f"method must be one of {', '.join(map(repr, METHODS))}, got {self.method!r}")
 
 
+_NAN33, _NAN3 = np.full((3, 3), np.nan), np.full(3, np.nan)  # copied, never handed out
+
+
 @dataclass(frozen=True)
 class ToolPose:
     """One tool in one frame.
@@ -124,9 +128,9 @@ class ToolPose:
     n_markers: int
     status: ToolStatus
     index: np.ndarray
-    R_crf: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
-    t_crf_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    tip_crf_mm: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    R_crf: np.ndarray = field(default_factory=_NAN33.copy)
+    t_crf_mm: np.ndarray = field(default_factory=_NAN3.copy)
+    tip_crf_mm: np.ndarray = field(default_factory=_NAN3.copy)
 
     @property
     def found(self) -> bool:
@@ -349,36 +353,38 @@ class Tracker:
         batched call."""
         from .registration import register
 
-        poses = [{name: _not_found(name, m.n_markers, m.index) for name, m in f.ids.items() if not m.found}
-                 for f in frames]
+        tools = dict(zip(self.catalog.names, self.catalog.tools))
+        poses: list[dict] = [{} for _ in frames]
         groups: dict[int, list] = {}
         for k, f in enumerate(frames):
             for name, m in f.ids.items():
                 if m.found:
-                    groups.setdefault(m.n_markers, []).append((k, name))
+                    groups.setdefault(m.n_markers, []).append((k, name, m))
+                else:
+                    poses[k][name] = _not_found(name, m.n_markers, m.index)
+        max_fre = self.settings.max_fre_mm
         for members in groups.values():
             src, tgt, W = [], [], []
-            for k, name in members:
-                m = frames[k].ids[name]
+            for k, name, m in members:
                 have = m.index >= 0
-                src.append(self.catalog.tool(name).markers[have])
+                src.append(tools[name].markers[have])
                 tgt.append(frames[k].points[m.index[have]])
                 if self.settings.weighted:
                     W.append(_inverse_sqrt(frames[k].cov[m.index[have]]))
             reg = register(np.stack(src), np.stack(tgt), np.stack(W) if W else None)
-            tips = np.stack([self.catalog.tool(name).tip for _, name in members])
+            tips = np.stack([tools[name].tip for _, name, _ in members])
             tip = np.einsum("gij,gj->gi", reg.R, tips) + reg.t
-            for g, (k, name) in enumerate(members):
-                m = frames[k].ids[name]
-                fre = float(reg.fre[g])
+            fres, codes = reg.fre.tolist(), reg.status.tolist()
+            for g, (k, name, m) in enumerate(members):
+                fre = fres[g]
                 status = m.status
-                if int(reg.status[g]) != 0 or not np.isfinite(fre) or fre > self.settings.max_fre_mm:
+                if codes[g] != 0 or not math.isfinite(fre) or fre > max_fre:
                     status |= ToolStatus.REGISTRATION
                 poses[k][name] = ToolPose(name, reg.R[g], reg.t[g], tip[g], fre, m.n_markers, status, m.index)
         out = []
         ref = self.settings.reference
         for f, ps in zip(frames, poses):
-            ps = {name: ps[name] for name in self.catalog.names}
+            ps = {name: ps[name] for name in tools}
             if ref is not None:
                 ps = _relative_to(ps, ref)
             out.append(TrackResult(ps, f.points, f.sources, f.reprojection, f.ambiguous, f.n_unmatched, ref))
