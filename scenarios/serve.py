@@ -22,8 +22,9 @@ Encoding: pyigtl (MIT licence) packs the 58-byte header (version 1, big-endian, 
 ECMA-182, timestamp as 32-bit seconds since 1970 and a 32-bit fraction) and the TRANSFORM body.
 Its ``PositionMessage`` packs a POINT-like 152-byte item rather than the specification's 28-byte
 POSITION body, so POSITION has its own small subclass of pyigtl's ``MessageBase``. pyigtl's
-``OpenIGTLinkServer`` serves one client at a time from a queue that hands each message to one
-client and replaces the process's signal handlers, so the socket side is the standard library's:
+``OpenIGTLinkServer`` serves one client at a time (a second waits until the first leaves), keeps
+only the last 100 queued messages and replaces the process's signal handlers, so the socket side
+is the standard library's:
 one non-blocking listening socket and a ``selectors`` loop in the main thread, between frames.
 No thread or process is started.
 
