@@ -1,19 +1,28 @@
-"""Detection throughput at 1280x1024 on one core, against OpenCV's SimpleBlobDetector.
+"""Detection throughput at 1280x1024 on one core, against honest OpenCV baselines.
 
 Frames: 8-bit, 1280 x 1024, ``--markers`` (default 12) marker discs of radius 2-5 px at random,
 non-overlapping places, drawn as exact area-integrated discs (8 x 8 supersampling) with peak
 180-240 DN on a dark level of 8 DN and Gaussian read noise of 1.5 DN, then rounded. ``--frames``
 different frames are drawn once, before timing, and cycled through.
 
-Printed: frames per second of :func:`tracksynth.detect.detect_blobs` (default parameters, and
-each other centroider), of ``cv2.SimpleBlobDetector.detect`` with OpenCV's default threshold step
-(10 DN, from the same lowest level up to 220) and with a coarse step (40 DN), the ratio of ours to
-each, and the centroid RMS of every method against the known centres (detections matched to the
-nearest true centre within 2 px; misses and extras counted). SimpleBlobDetector is timed bare
-(``detector.detect``), without our wrapper's conversion to :class:`Blobs`.
+Baselines, each set up as a user with bright infrared spots would, at the level our detector
+picks for the frame (a quarter of the way from the dark level to the peak), and each checked to
+find every marker and nothing else:
 
-Everything runs on one thread (OpenCV's pool set to 1). Goal (issue 4): >= 500 frames/s and
->= 3x SimpleBlobDetector.
+- ``cv2.SimpleBlobDetector``, one threshold (``minRepeatability = 1``), area filter set to the
+  marker sizes (5-150 px), circularity filter at 0.5, no inertia or convexity filter;
+- the same with a coarse threshold step (40 DN, 2 repeats), and OpenCV's default step (10 DN);
+- plain ``cv2.threshold`` + ``cv2.connectedComponentsWithStats`` + ``cv2.moments`` of each
+  component's dark-subtracted box (grown by a pixel): the intensity-weighted centroid a user
+  writes in ten lines.
+
+Printed: frames per second of :func:`tracksynth.detect.detect_blobs` (default parameters, and
+each other centroider) and of every baseline, the centroid RMS of every method against the known
+centres (detections matched to the nearest true centre within 2 px; misses and extras counted),
+and the ratio of ours to each baseline. SimpleBlobDetector is timed bare (``detector.detect``).
+Everything runs on one thread (OpenCV's pool set to 1). Goal (issue 11): at least 3x the faster
+of SimpleBlobDetector (one threshold) and threshold + components + moments, at equal or better
+centroid RMS.
 
     .venv/bin/python benchmarks/bench_detect.py [--frames 20] [--repeat 5] [--markers 12] [--profile]
 """
@@ -133,38 +142,73 @@ def main() -> None:
     p = DetectorParams()
     ours = rate(lambda im: detect_blobs(im, p), frames, args.repeat)
     level = detect_blobs(frames[0], p).level_dn
-    sbd = {}
-    for name, step in (("SimpleBlobDetector step 10 (OpenCV default)", 10.0), ("SimpleBlobDetector step 40", 40.0)):
-        det = cv2.SimpleBlobDetector_create(simple_blob_params(level, p, threshold_step_dn=step))
-        sbd[name] = (det, rate(det.detect, frames, args.repeat))
+    dark = detect_blobs(frames[0], p).dark_level_dn
 
-    def accuracy(detect):
+    def sbd_params(step, repeats):
+        s = simple_blob_params(level, p, threshold_step_dn=step, min_repeatability=repeats)
+        s.maxThreshold = level + repeats * step  # exactly `repeats` levels from the marker level up
+        s.minArea, s.maxArea = 5.0, 150.0  # discs of radius 2-5 px (a little either side)
+        s.filterByCircularity, s.minCircularity = True, 0.5
+        s.filterByInertia = s.filterByConvexity = False
+        return s
+
+    sbd = {}
+    for name, step, repeats in (("SimpleBlobDetector, one threshold", 1.0, 1),
+                                ("SimpleBlobDetector, step 40 DN x 2", 40.0, 2),
+                                ("SimpleBlobDetector, step 10 DN (OpenCV default)", 10.0, 2)):
+        s = sbd_params(step, repeats) if step != 10.0 else simple_blob_params(level, p)
+        det = cv2.SimpleBlobDetector_create(s)
+        sbd[name] = (det, rate(det.detect, frames, args.repeat))
+    binary = np.empty_like(frames[0])
+
+    def threshold_components(img):
+        """The plain way: threshold, label with statistics, moments of each component's box."""
+        cv2.threshold(img, level, 255, cv2.THRESH_BINARY, dst=binary)
+        n, _, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+        out = []
+        for x, y, w, h, area in stats[1:]:
+            if 5 <= area <= 150:
+                x0, y0 = max(x - 1, 0), max(y - 1, 0)
+                roi = np.maximum(img[y0:y + h + 1, x0:x + w + 1].astype(np.float32) - dark, 0.0)
+                m = cv2.moments(roi)
+                out.append((x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]))
+        return np.array(out).reshape(-1, 2)
+
+    r_cc = rate(threshold_components, frames, args.repeat)
+
+    def accuracy(uv_of):
         errs, missed, extra = [], 0, 0
         for img, truth in data:
-            _, m, e, er = match_rms(detect(img).uv, truth)
+            _, m, e, er = match_rms(uv_of(img), truth)
             errs += er
             missed += m
             extra += e
         return float(np.sqrt(np.mean(np.square(errs)))), missed, extra
 
     rows = []
-    rms, missed, extra = accuracy(lambda im: detect_blobs(im, p))
-    rows.append(("detect_blobs (weighted, default)", ours, rms, missed, extra))
+    rms_ours, missed, extra = accuracy(lambda im: detect_blobs(im, p).uv)
+    rows.append(("detect_blobs (weighted, default)", ours, rms_ours, missed, extra))
     for c in CENTROIDERS[1:]:
         pc = p.replace(centroider=c)
         fps = rate(lambda im: detect_blobs(im, pc), frames[: max(2, args.frames // 4)], 1)
-        rows.append((f"detect_blobs centroider={c}", fps, *accuracy(lambda im: detect_blobs(im, pc))))
+        rows.append((f"detect_blobs centroider={c}", fps, *accuracy(lambda im: detect_blobs(im, pc).uv)))
+    baselines = {}
     for name, (det, fps) in sbd.items():
-        rows.append((name, fps, *accuracy(lambda im: detect_blobs_opencv(im, detector=det))))
+        baselines[name] = (fps, *accuracy(lambda im: detect_blobs_opencv(im, detector=det).uv))
+    baselines["threshold + components + moments"] = (r_cc, *accuracy(threshold_components))
+    rows += [(name, *v) for name, v in baselines.items()]
 
-    print(f"{'method':46s} {'frames/s':>9s} {'ms/frame':>9s} {'RMS px':>8s} {'missed':>7s} {'extra':>6s}")
+    print(f"{'method':48s} {'frames/s':>9s} {'ms/frame':>9s} {'RMS px':>8s} {'missed':>7s} {'extra':>6s}")
     for name, fps, rms, missed, extra in rows:
-        print(f"{name:46s} {fps:9.0f} {1e3 / fps:9.3f} {rms:8.4f} {missed:7d} {extra:6d}")
-    for name, (_, fps) in sbd.items():
-        print(f"ratio detect_blobs / {name}: {ours / fps:.1f}x")
-    print(f"goal >= 500 frames/s: {'met' if ours >= 500 else 'NOT met'}; "
-          f">= 3x SimpleBlobDetector (default step): "
-          f"{'met' if ours >= 3 * sbd['SimpleBlobDetector step 10 (OpenCV default)'][1] else 'NOT met'}")
+        print(f"{name:48s} {fps:9.0f} {1e3 / fps:9.3f} {rms:8.4f} {missed:7d} {extra:6d}")
+    for name, (fps, rms, _, _) in baselines.items():
+        print(f"ratio detect_blobs / {name}: {ours / fps:.1f}x (centroid RMS {rms_ours:.4f} against {rms:.4f} px)")
+    honest = ("SimpleBlobDetector, one threshold", "threshold + components + moments")
+    fastest = max(honest, key=lambda k: baselines[k][0])
+    ratio = ours / baselines[fastest][0]
+    print(f"goal >= 3x the faster honest baseline ({fastest}) at equal or better RMS: {ratio:.1f}x, "
+          f"RMS {'equal or better' if rms_ours <= baselines[fastest][1] else 'WORSE'} -> "
+          f"{'met' if ratio >= 3 and rms_ours <= baselines[fastest][1] else 'NOT met'}")
     if args.profile:
         profile(frames)
 
