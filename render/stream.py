@@ -65,6 +65,12 @@ class StereoFrame:
         rows = [(cf.frame, cf.camera, *r) for cf in self.cameras for r in cf.poses]
         return pd.DataFrame(rows, columns=list(POSES_COLUMNS))
 
+    def without_images(self) -> "StereoFrame":
+        """The same frame with its timing and truth but no pixels (to keep many frames)."""
+        import dataclasses
+
+        return StereoFrame(self.frame, tuple(dataclasses.replace(cf, image=None, png=None) for cf in self.cameras))
+
     def true_poses(self, camera: int = 0) -> dict:
         """``{tool: (R (3, 3), t (3,))}``, the true ``T_cam1_tool`` at that camera's capture time
         (what :meth:`tracksynth.Tracker.reset` takes to start a symmetric tool right)."""

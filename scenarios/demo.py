@@ -1,35 +1,41 @@
-"""The demo, and the README's main job: the whole pipeline on the built-in default scenario.
+"""The demo, and the README's main job: the whole pipeline on a scenario (the built-in default, or
+a user's), with a report.
 
-Render the default scenario (tool 1 crossing the working volume, camera 2 triggered 5 ms late),
-detect the markers, track the tool, evaluate against the truth, and hold the measured tip error
-against the first-order model of what the two cameras see:
+Render (through :func:`tracksynth.render_frames`), detect, track and evaluate frame by frame in
+memory, with the same library calls a sweep cell makes, and write the image set and every
+intermediate table as the commands would (``detections.csv``, ``tracks.csv``,
+``evaluation.csv``), then hold the measured tip error against the first-order model of what the
+two cameras see (:mod:`tracksynth.scenarios.prediction`):
 
-- the timing part: how far the tool moves between the two exposures (the scenario's motion)
+- the timing part: how far each tool moves between the two exposures (the scenario's motion)
   and the pixel shift that makes in camera 2, through the triangulation Jacobian and the
-  registration (``triangulate.predict.point_timing_error``);
+  registration;
 - the noise part: the centroid scatter measured against the true projections, propagated to a
-  tip covariance (``triangulate.predict.tip_covariance``).
+  tip covariance.
 
 Writes ``OUT/images/`` (the image set with detections.csv, tracks.csv, evaluation.csv),
-``OUT/report.md``, ``OUT/tip_error_over_time.png`` and ``OUT/tip_error_measured_vs_predicted.png``;
-everything is staged and moved into place at the end.
+``OUT/report.md``, ``OUT/summary.json`` and three plots; everything is staged and moved into
+place at the end.
 """
 
 from __future__ import annotations
 
 import json
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-SUMMARY = "render the default scenario, detect, track, evaluate; report with plots (the main job)"
+SUMMARY = "render a scenario (default: the built-in one), detect, track, evaluate; report with plots (the main job)"
 
 
 def add_arguments(parser) -> None:
     from .evaluate import TRUTHS
 
-    parser.add_argument("--frames", type=int, default=60, help="stereo pairs to render (default: 60, one second)")
+    parser.add_argument("scenario_source", metavar="SCENARIO", nargs="?", default="default",
+                        help="a built-in scenario (tracksynth list) or a scenario TOML (default: default)")
+    parser.add_argument("--frames", type=int, help="stereo pairs to render (default: the scenario's)")
     parser.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     parser.add_argument("--no-noise", action="store_true", help="noise-free images")
     parser.add_argument("--truth", choices=TRUTHS, default="camera1",
@@ -37,158 +43,201 @@ def add_arguments(parser) -> None:
     parser.add_argument("--gl", choices=("osmesa", "egl"), help="OpenGL backend")
 
 
-def _cli(*argv) -> str:
-    from .cli import build_parser
-
-    args = build_parser().parse_args([str(a) for a in argv])
-    return args.func(args)
-
-
-def predictions(image_set, tracks_truth_instant: str):
-    """Per frame: predicted tip error vector of the timing model (against the truth instant) and
-    predicted tip covariance of the noise, from the pixels' truth and the measured centroid
-    scatter. Returns (frames, d_tip (F, 3), cov_tip (F, 3, 3), centroid covariances)."""
-    from tracksynth.render.imageset import read_csv
-    from tracksynth.triangulate.predict import point_timing_error, tip_covariance, tool_error_from_points
-
-    from .evaluate import truth_poses
-
-    sc = image_set.scenario
-    rig, tool, motion = sc.rig, sc.tools[0].tool, sc.tools[0].motion
-    det = read_csv(image_set.root / "detections.csv")
-    mk = read_csv(image_set.root / "markers.csv")
-    # centroid scatter: each visible marker's nearest detection minus its true projection; the
-    # detections grouped by (frame, camera) once, not masked out of the whole table per marker
-    uv_det = np.column_stack([det["u_px"], det["v_px"]])
-    by_image: dict = {}
-    for j, key in enumerate(zip(det["frame"].tolist(), det["camera"].tolist())):
-        by_image.setdefault(key, []).append(j)
-    resid = [[], []]
-    for i, (f, c) in enumerate(zip(mk["frame"].tolist(), mk["camera"].tolist())):
-        if not mk["visible"][i]:
-            continue
-        sel = by_image.get((f, c))
-        if not sel:
-            continue
-        d = uv_det[sel] - [mk["u_px"][i], mk["v_px"][i]]
-        k = np.argmin(np.sum(d * d, axis=1))
-        if np.hypot(*d[k]) < 2.0:
-            resid[c].append(d[k])
-    cov_uv = [np.cov(np.array(r).T) if len(r) > 2 else np.eye(2) * np.nan for r in resid]
-    t_truth, truth_T = truth_poses(image_set, tracks_truth_instant)
-    frames = image_set.frames
-    d_tip, cov_tip = [], []
-    for f in frames:
-        t1, t2 = image_set.entry(f, 0).t_capture_s, image_set.entry(f, 1).t_capture_s
-        (R1, p1), (R2, p2) = (tuple(a[0] for a in motion.poses(np.array([t]))) for t in (t1, t2))
-        X1, X2 = tool.markers @ R1.T + p1, tool.markers @ R2.T + p2
-        _, _, dt = tool_error_from_points(tool, R1, p1, point_timing_error(rig, X1, X2))
-        Rt, pt = truth_T[(f, tool.name)]
-        d_tip.append(dt + (R1 @ tool.tip + p1) - (Rt @ tool.tip + pt))  # against the truth instant
-        cov_tip.append(tip_covariance(rig, tool, R1, p1, cov_uv[0], cov_uv[1]) if sc.noise else np.zeros((3, 3)))
-    return frames, np.array(d_tip), np.array(cov_tip), cov_uv
-
-
-def _plots(out: Path, frames, meas, d_tip, cov_tip) -> list[str]:
+def _plots(out: Path, times, meas, d_tip, cov_tip, found, tool: str) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = np.asarray(frames)
+    from .sweep_report import STYLE
+
+    t = np.asarray(times) - times[0]
     pred_rms = np.sqrt(np.sum(d_tip ** 2, axis=1) + np.trace(cov_tip, axis1=1, axis2=2))
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k, (name, col) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
-        ax[0].plot(t, meas[:, k], ".", color=col, label=f"measured {name}")
-        ax[0].plot(t, d_tip[:, k], "-", color=col, alpha=0.7, label=f"timing model {name}")
-    ax[0].set_ylabel("tip error, camera 1 (mm)")
-    ax[0].legend(ncol=3, fontsize=7)
-    ax[1].plot(t, np.linalg.norm(meas, axis=1), "k.", label="measured |tip error|")
-    ax[1].plot(t, pred_rms, "r-", label="predicted RMS (timing + noise)")
-    ax[1].set_xlabel("frame")
-    ax[1].set_ylabel("mm")
-    ax[1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "tip_error_over_time.png", dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(5, 5))
-    lim = max(float(np.nanmax(np.abs(meas))), float(np.abs(d_tip).max()), 1e-3) * 1.1
-    for k, (name, col) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
-        ax.errorbar(d_tip[:, k], meas[:, k], xerr=np.sqrt(cov_tip[:, k, k]), fmt=".", color=col, label=name, alpha=0.7)
-    ax.plot([-lim, lim], [-lim, lim], "k--", lw=0.8)
-    ax.set_xlim(-lim, lim)
-    ax.set_ylim(-lim, lim)
-    ax.set_xlabel("predicted tip error (mm), first order")
-    ax.set_ylabel("measured tip error (mm)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "tip_error_measured_vs_predicted.png", dpi=110)
-    plt.close(fig)
-    return ["tip_error_over_time.png", "tip_error_measured_vs_predicted.png"]
+    noise = np.sqrt(np.trace(cov_tip, axis1=1, axis2=2))
+    files = []
+    with plt.style.context(STYLE):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        for k, name in enumerate("xyz"):
+            line, = ax[0].plot(t[found], meas[found, k], ".", label=f"measured {name}")
+            ax[0].plot(t, d_tip[:, k], "-", color=line.get_color(), alpha=0.7, label=f"timing model {name}")
+        ax[0].set_ylabel("tip error, camera 1 (mm)")
+        ax[0].set_title(f"{tool}: tip error components over time")
+        ax[0].legend(ncol=2, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        ax[1].plot(t[found], np.linalg.norm(meas[found], axis=1), ".", color="k", label="measured |tip error|")
+        ax[1].plot(t, pred_rms, "-", color="C1", label="predicted RMS (timing + noise)")
+        ax[1].set_xlabel("time (s)")
+        ax[1].set_ylabel("mm")
+        ax[1].set_title("magnitude: measured and predicted")
+        ax[1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        fig.tight_layout()
+        fig.savefig(out / "tip_error_over_time.png", dpi=110)
+        plt.close(fig)
+        files.append("tip_error_over_time.png")
+
+        fig, ax = plt.subplots(figsize=(5.5, 5))
+        lim = max(float(np.nanmax(np.abs(meas[found]))) if found.any() else 0.0, float(np.abs(d_tip).max()), 1e-3) * 1.1
+        for k, name in enumerate("xyz"):
+            ax.errorbar(d_tip[found, k], meas[found, k], xerr=np.sqrt(cov_tip[found, k, k]), fmt=".", label=name,
+                        alpha=0.8)
+        ax.plot([-lim, lim], [-lim, lim], "k--", lw=0.8, label="measured = predicted")
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_xlabel("predicted tip error (mm), first order")
+        ax.set_ylabel("measured tip error (mm), from pixels")
+        ax.set_title(f"{tool}: each component, each frame")
+        ax.legend(loc="upper left", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "tip_error_measured_vs_predicted.png", dpi=110)
+        plt.close(fig)
+        files.append("tip_error_measured_vs_predicted.png")
+
+        # the report's key claim: what the timing model leaves is the predicted noise
+        fig, ax = plt.subplots(figsize=(8, 3.6))
+        resid = np.linalg.norm(meas - d_tip, axis=1)
+        ax.fill_between(t, 0, 2 * noise, alpha=0.25, color="C0", label="predicted noise: 2 x RMS band")
+        ax.plot(t, noise, "-", color="C0", label="predicted noise RMS")
+        ax.plot(t[found], resid[found], ".", color="k", label="|measured - timing model|")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("mm")
+        ax.set_title(f"{tool}: what the timing model leaves, against the predicted noise")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        ax.set_ylim(bottom=0)
+        fig.tight_layout()
+        fig.savefig(out / "tip_error_residual.png", dpi=110)
+        plt.close(fig)
+        files.append("tip_error_residual.png")
+    return files
+
+
+def _scenario(args):
+    from tracksynth.scene import ScenarioError, load_scenario
+
+    changes = {}
+    if args.frames is not None:
+        changes["frames"] = args.frames
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.no_noise:
+        changes["noise"] = False
+    sc = load_scenario(args.scenario_source, **changes)
+    if sc.frames < 2:
+        raise ScenarioError(f"--frames must be >= 2, got {sc.frames}")
+    if not sc.tools:
+        raise ScenarioError(f"{args.scenario_source}: the scenario has no tools; the demo tracks its tools")
+    return sc
 
 
 def run(args) -> str:
-    from tracksynth.render.imageset import ImageSet, StagedOutput, write_bytes_atomic
-    from tracksynth.render.run import render_image_set
-    from tracksynth.scene import default_scenario
+    from tracksynth import __version__
+    from tracksynth.detect import DetectorParams, detect_blobs
+    from tracksynth.render.imageset import package_versions, write_bytes_atomic
+    from tracksynth.render.output import StagedOutput
+    from tracksynth.render.stream import render_frames, write_image_set
+    from tracksynth.triangulate import Tracker
 
-    from .evaluate import TRUTH_TEXT, evaluate, read_tracks, summary_text, write_evaluation
+    from .detect_cmd import COLUMNS as DET_COLUMNS, STATUS_COLUMNS, _csv
+    from .evaluate import TRUTH_TEXT, evaluate, summary_text, write_evaluation
+    from .prediction import centroid_residuals, predict_tool
+    from .track_cmd import tracks_csv
 
-    if args.frames < 2:
-        from tracksynth.scene import ScenarioError
+    sc = _scenario(args)
+    params = DetectorParams()
+    cams = sc.rig.cameras()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # symmetric tools: started from their true pose below
+        tracker = Tracker(sc.rig, sc.tools)
+    kept, results, det_rows, status, truth_rows, dets = [], [], [], [], [], []
+    t = {"render": 0.0, "detect": 0.0, "track": 0.0}
 
-        raise ScenarioError(f"--frames must be >= 2, got {args.frames}")
-    sc = default_scenario(frames=args.frames)
-    if args.seed is not None:
-        sc = sc.replace(seed=args.seed)
-    if args.no_noise:
-        sc = sc.replace(noise=False)
-    t0 = time.perf_counter()
+    def pipeline():
+        """Frames on their way to disk: detected and tracked as they pass, images not kept."""
+        it = render_frames(sc, backend=args.gl)
+        while True:
+            t0 = time.perf_counter()
+            sf = next(it, None)
+            t1 = time.perf_counter()
+            t["render"] += t1 - t0
+            if sf is None:
+                return
+            b = [detect_blobs(sf.images[c], params, camera=cams[c]) for c in (0, 1)]
+            t2 = time.perf_counter()
+            if sf.frame == 0:
+                tracker.reset(sf.true_poses(0))
+            results.append(tracker.track(b[0], b[1]))
+            t["track"] += time.perf_counter() - t2
+            t["detect"] += t2 - t1
+            for c in (0, 1):
+                det_rows.extend([(sf.frame, c, k, repr(float(b[c].u_px[k])), repr(float(b[c].v_px[k])),
+                              int(b[c].area_px[k]), repr(float(b[c].peak[k])), int(b[c].flags[k])) for k in range(len(b[c]))])
+                status.append((sf.frame, c, f"cam{c}/{sf.frame:06d}.png", "ok", len(b[c]),
+                               repr(float(b[c].dark_level_dn)), repr(float(b[c].level_dn)), ""))
+                truth_rows.append((c, sf.frame, sf.cameras[c].markers))
+                dets.append(b[c].uv)
+            kept.append(sf.without_images())
+            yield sf
+
+    t_start = time.perf_counter()
     with StagedOutput(args.out, args.overwrite) as staged:
         stage = staged.stage
-        images = stage / "images"
-        rendered = render_image_set(sc, images, backend=args.gl)
-        t_render = time.perf_counter() - t0
-        _cli("detect", images)
-        track_text = _cli("track", images, "--init-from-truth")
-        s = ImageSet.open(images)
-        tools = {ti.tool.name: ti.tool for ti in sc.tools}
-        ev = evaluate(s, read_tracks(images / "tracks.csv"), tools, args.truth)
-        write_evaluation(ev, images)
-        frames, d_tip, cov_tip, cov_uv = predictions(s, args.truth)
-        found = ev.column("found").astype(bool)
-        meas = np.column_stack([ev.column(c) for c in ("tip_ex_mm", "tip_ey_mm", "tip_ez_mm")])
-        plots = _plots(stage, frames, meas, d_tip, cov_tip)
-        rms = lambda a: float(np.sqrt(np.mean(np.sum(a ** 2, axis=1))))
+        images = write_image_set(pipeline(), sc, stage / "images", extra={"gl_backend": args.gl or "default"})
+        write_bytes_atomic(images / "detections_status.csv", _csv(STATUS_COLUMNS, status))
+        write_bytes_atomic(images / "detections.json", (json.dumps(
+            {"params": {k: getattr(params, k) for k in params.field_names()}, "blobs": len(det_rows),
+             "versions": package_versions()}, indent=2) + "\n").encode())
+        write_bytes_atomic(images / "detections.csv", _csv(DET_COLUMNS, det_rows))
+        frame_numbers = [sf.frame for sf in kept]
+        write_bytes_atomic(images / "tracks.csv", tracks_csv(frame_numbers, results))
+        ev = evaluate(kept, results, scenario=sc, truth=args.truth)
+        write_evaluation(ev, images, extra={"scenario": sc.name, "seed": sc.seed, "versions": package_versions()})
+        resid = centroid_residuals(truth_rows, dets)
+        times = np.array([sf.t_capture_s for sf in kept])
+        ti = sc.tools[0]
+        d_tip, cov_tip = predict_tool(sc, ti, times, args.truth, resid.cov)
+        rows = [r for r in ev.rows if r[1] == ti.tool.name]
+        found = np.array([bool(r[3]) for r in rows])
+        meas = np.array([[r[9], r[10], r[11]] for r in rows])
+        t_plots = time.perf_counter()
+        plots = _plots(stage, times[:, 0], meas, d_tip, cov_tip, found, ti.tool.name)
+        t_plots = time.perf_counter() - t_plots
+        rms = lambda a: float(np.sqrt(np.mean(np.sum(a ** 2, axis=1)))) if len(a) else float("nan")  # noqa: E731
         pred_rms = float(np.sqrt(np.mean(np.sum(d_tip[found] ** 2, axis=1) + np.trace(cov_tip[found], axis1=1, axis2=2))))
         meas_rms = rms(meas[found])
         resid_rms = rms(meas[found] - d_tip[found])
         noise_rms = float(np.sqrt(np.mean(np.trace(cov_tip[found], axis1=1, axis2=2))))
+        mean = meas[found].mean(axis=0) if found.any() else np.full(3, np.nan)
         dt = sc.timing.camera2.trigger_offset_s - sc.timing.camera1.trigger_offset_s
-        speed = float(np.linalg.norm(sc.tools[0].motion.velocity_mm_s))
-        numbers = {"frames": len(frames), "found": int(found.sum()), "truth": args.truth,
-                   "tip_error_rms_mm": meas_rms, "predicted_rms_mm": pred_rms,
-                   "residual_after_timing_model_rms_mm": resid_rms, "predicted_noise_rms_mm": noise_rms,
-                   "centroid_sigma_px": [float(np.sqrt(np.trace(c) / 2)) for c in cov_uv],
-                   "trigger_offset_s": dt, "tool_speed_mm_s": speed, "render_s": t_render,
-                   "render_pairs_per_s": rendered.pairs / rendered.seconds}
+        v = ti.motion.poses(times[:, 0])[1]
+        speed = float(np.mean(np.linalg.norm(np.diff(v, axis=0), axis=1) / np.diff(times[:, 0]))) if len(v) > 1 else 0.0
+        final = staged.out
+        numbers = {"scenario": sc.name, "seed": sc.seed, "frames": len(kept), "found": int(found.sum()),
+                   "tool": ti.tool.name, "truth": args.truth, "tip_error_rms_mm": meas_rms,
+                   "tip_bias_mm": float(np.linalg.norm(mean)),
+                   "tip_precision_mm": float(np.sqrt(np.mean(np.sum((meas[found] - mean) ** 2, axis=1)))),
+                   "predicted_rms_mm": pred_rms, "residual_after_timing_model_rms_mm": resid_rms,
+                   "predicted_noise_rms_mm": noise_rms,
+                   "centroid_sigma_px": [float(np.sqrt(np.trace(c) / 2)) for c in resid.cov],
+                   "trigger_offset_s": dt, "tool_speed_mm_s": speed, "render_s": t["render"],
+                   "detect_s": t["detect"], "track_s": t["track"], "plots_s": t_plots,
+                   "render_pairs_per_s": len(kept) / max(t["render"], 1e-9),
+                   "images": str(final / "images"), "tracksynth": __version__, "versions": package_versions()}
         write_bytes_atomic(stage / "summary.json", (json.dumps(numbers, indent=2) + "\n").encode())
-        report = _report(sc, numbers, summary_text(ev), track_text, plots, TRUTH_TEXT[args.truth])
+        report = _report(sc, numbers, summary_text(ev), plots, TRUTH_TEXT[args.truth], final)
         write_bytes_atomic(stage / "report.md", report.encode())
         out = staged.commit()
-    return (f"demo: {len(frames)} stereo pairs of tool 1 at {speed / 1000:.1f} m/s, camera 2 {dt * 1e3:+g} ms, "
-            f"rendered in {t_render:.1f} s\n{summary_text(ev)}\n"
+    total = time.perf_counter() - t_start
+    return (f"demo: {len(kept)} stereo pairs of {ti.tool.name} at {speed / 1000:.2f} m/s, camera 2 {dt * 1e3:+g} ms, "
+            f"rendered in {t['render']:.1f} s ({total:.1f} s in all)\n{summary_text(ev)}\n"
             f"tip error RMS {meas_rms:.3f} mm; first-order prediction {pred_rms:.3f} mm "
             f"(first-order timing model + noise {noise_rms:.3f} mm); what the timing model leaves: {resid_rms:.3f} mm RMS\n"
-            f"report: {out / 'report.md'}")
+            f"images: {out / 'images'}\nreport: {out / 'report.md'}")
 
 
-def _report(sc, n, ev_text, track_text, plots, truth_text) -> str:
+def _report(sc, n, ev_text, plots, truth_text, final: Path) -> str:
     cam = sc.rig.camera1
     return f"""# tracksynth demo
 
-The built-in default scenario, end to end from pixels: {n['frames']} stereo pairs
-({cam.width_px}x{cam.height_px}, f = {cam.fx_px:g} px, baseline {sc.rig.baseline_mm:g} mm) of tool 1
+Scenario `{n['scenario']}` (seed {n['seed']}), end to end from pixels: {n['frames']} stereo pairs
+({cam.width_px}x{cam.height_px}, f = {cam.fx_px:g} px, baseline {sc.rig.baseline_mm:g} mm) of {n['tool']}
 moving at {n['tool_speed_mm_s'] / 1000:.2f} m/s, {sc.timing.camera1.exposure_s * 1e3:g} ms exposures, camera 2
 triggered {n['trigger_offset_s'] * 1e3:+g} ms after camera 1; {'with' if sc.noise else 'without'} sensor noise.
 The truth is the tool's pose at {truth_text}.
@@ -199,29 +248,33 @@ The truth is the tool's pose at {truth_text}.
 {ev_text}
 ```
 
-Tip error RMS **{n['tip_error_rms_mm']:.3f} mm**, against **{n['predicted_rms_mm']:.3f} mm** predicted to
+Tip error RMS **{n['tip_error_rms_mm']:.3f} mm** (trueness: mean error {n['tip_bias_mm']:.3f} mm; precision:
+{n['tip_precision_mm']:.3f} mm RMS about it), against **{n['predicted_rms_mm']:.3f} mm** predicted to
 first order: the tool's movement in the {n['trigger_offset_s'] * 1e3:g} ms between the two exposures, seen by
 camera 2 and passed through the triangulation Jacobian and the registration (seed 000's effect for this
 toed-in pinhole rig), plus the noise: centroid scatter {n['centroid_sigma_px'][0]:.4f} / {n['centroid_sigma_px'][1]:.4f} px per axis (camera 1 / 2, measured
 against the true projections) propagated to {n['predicted_noise_rms_mm']:.3f} mm RMS at the tip. Once the
-timing model's prediction is taken off, {n['residual_after_timing_model_rms_mm']:.3f} mm RMS remains.
+timing model's prediction is taken off, {n['residual_after_timing_model_rms_mm']:.3f} mm RMS remains: the
+noise, plus the tip's trueness error (centroid biases of a few thousandths of a pixel), which no
+covariance model sees.
 
 ![tip error over time]({plots[0]})
 
 ![measured against predicted]({plots[1]})
 
-## Steps
+![what the timing model leaves]({plots[2]})
+
+## The same with the commands
 
 ```
-tracksynth render --out images             # {n['render_pairs_per_s']:.0f} pairs/s here
+tracksynth render {n['scenario']} --out images --seed {n['seed']}
 tracksynth detect images
-tracksynth track images --init-from-truth  # tool 1 is symmetric: start from the known first pose
+tracksynth track images --init-from-truth  # symmetric tools: start from the known first pose
 tracksynth evaluate images --truth {n['truth']}
 ```
 
-```
-{track_text}
-```
-
-`images/` holds the image set and every intermediate CSV; `summary.json` the numbers above.
+`{final / 'images'}` holds the image set and every intermediate CSV; `summary.json` the numbers
+above, the seed and the package versions. Rendering took {n['render_s']:.1f} s
+({n['render_pairs_per_s']:.0f} pairs/s), detection {n['detect_s']:.2f} s, tracking {n['track_s']:.2f} s, the plots
+{n['plots_s']:.1f} s.
 """

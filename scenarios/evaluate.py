@@ -299,16 +299,17 @@ def evaluate(source, tracks, tools: dict | None = None, truth: str = "midpoint",
     return ev
 
 
-def write_evaluation(ev: Evaluation, out_dir: Path, overwrite: bool = True) -> tuple[Path, Path]:
+def write_evaluation(ev: Evaluation, out_dir: Path, overwrite: bool = True, extra: dict | None = None) -> tuple[Path, Path]:
     """``out_dir/evaluation.csv`` and ``.json``, under the folder's lock (another writer of it:
     OutputBusyError), each atomically; with ``overwrite=False`` neither replaces a file that is
-    there (the new one is kept beside it, OutputConflictError)."""
+    there (the new one is kept beside it, OutputConflictError). ``extra`` (the scenario, its
+    seed, the package versions) goes into the JSON beside the summary."""
     from tracksynth.render.imageset import OutputFiles, _csv_bytes
 
     out_dir = Path(out_dir)
     with OutputFiles(out_dir, guarded=("evaluation.csv", "evaluation.json"), overwrite=overwrite) as files:
         csv_path = files.write("evaluation.csv", _csv_bytes(COLUMNS, ev.rows))
-        json_path = files.write("evaluation.json", (json.dumps(ev.summary(), indent=2) + "\n").encode())
+        json_path = files.write("evaluation.json", (json.dumps({**ev.summary(), **(extra or {})}, indent=2) + "\n").encode())
     return csv_path, json_path
 
 

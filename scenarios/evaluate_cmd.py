@@ -63,7 +63,10 @@ def evaluate_command(args) -> str:
     else:
         raise EvaluationError(f"{d}: no scenario.toml; give the tool definitions with --tools FILE.toml")
     ev = evaluate(s, read_tracks(d / "tracks.csv"), tools, args.truth, args.reference)
-    csv_path, json_path = write_evaluation(ev, d)
+    from tracksynth.render.imageset import package_versions
+
+    extra = {"scenario": s.scenario.name, "seed": s.scenario.seed} if s.scenario is not None else {}
+    csv_path, json_path = write_evaluation(ev, d, extra={**extra, "versions": package_versions()})
     return f"{summary_text(ev)}\nwrote {csv_path} and {json_path}"
 
 

@@ -91,3 +91,28 @@ def test_evaluate_without_the_scenario_uses_poses_csv_and_agrees(demo, tmp_path)
         assert a[k]["rms"] == pytest.approx(b[k]["rms"], rel=1e-9)
     r = cli("evaluate", d, "--overwrite")
     assert r.returncode == 2 and "give the tool definitions with --tools" in r.stderr
+
+
+def test_demo_report_names_the_final_folder_and_the_summary_the_seed_and_versions(demo):
+    out = demo[0]
+    report = (out / "report.md").read_text()
+    assert str(out / "images") in report and "staging" not in report
+    assert "staging" not in demo[1] and f"images: {out / 'images'}" in demo[1]
+    n = json.loads((out / "summary.json").read_text())
+    assert n["seed"] == 0 and n["scenario"] == "default" and "numpy" in n["versions"] and n["tracksynth"]
+    ev = json.loads((out / "images" / "evaluation.json").read_text())
+    assert ev["seed"] == 0 and "numpy" in ev["versions"]
+    assert (out / "tip_error_residual.png").stat().st_size > 1000
+
+
+def test_demo_runs_on_a_users_scenario(tmp_path):
+    (tmp_path / "mine.toml").write_text('base = "default"\nframes = 4\nseed = 11\n'
+                                        '[timing.camera2]\ntrigger_offset_s = 0.0\n')
+    r = cli("run", "demo", tmp_path / "mine.toml", "--out", tmp_path / "d")
+    assert r.returncode == 0, r.stderr
+    n = json.loads((tmp_path / "d" / "summary.json").read_text())
+    assert n["frames"] == 4 and n["seed"] == 11 and n["trigger_offset_s"] == 0.0
+    assert n["tip_error_rms_mm"] < 1.0  # no trigger offset: no timing error, the noise and bias only
+    (tmp_path / "empty.toml").write_text('frames = 3\n')
+    r = cli("run", "demo", tmp_path / "empty.toml", "--out", tmp_path / "e")
+    assert r.returncode == 2 and "has no tools" in r.stderr and not (tmp_path / "e").exists()
