@@ -178,7 +178,7 @@ class Renderer:
                 body_tris = _body_triangles(camera, bodies, box)
                 for i in range(n):
                     yield (uv[i, members], verts[i, members, :, 2], rad[i, members],
-                           body_tris[i] if body_tris else (), offsets[i], None)
+                           body_tris[i] if body_tris else (), offsets[i])
 
             jobs.append(((u0, v0, u1, v1), n, tiles))
         self._draw_tiles(image, jobs, faces, supersampling, n)
@@ -245,16 +245,108 @@ class Renderer:
             if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
                 continue
 
-            def tiles(verts=verts, rad=rad, uv=uv, row_lo=row_lo, row_hi=row_hi, box=(u0, v0, u1, v1)):
-                for j, row in enumerate(range(row_lo, row_hi + 1)):
-                    body_tris = _body_triangles(camera, Bodies(tuple((bv[row], bf) for bv, bf in bodies.items)), box)
-                    for i in range(n):
-                        yield (uv[j, i], verts[j, i, :, :, 2], rad[j, i], body_tris[i] if body_tris else (),
-                               offsets[i], row - box[1])
-
-            jobs.append(((u0, v0, u1, v1), (row_hi - row_lo + 1) * n, tiles))
-        self._draw_tiles(image, jobs, faces, supersampling, n)
+            body_tris = [_body_triangles(camera, Bodies(tuple((bv[row], bf) for bv, bf in bodies.items)),
+                                         (u0, v0, u1, v1)) for row in range(row_lo, row_hi + 1)] \
+                if bodies.items else None
+            jobs.append(((u0, v0, u1, v1), row_lo, uv, verts[..., 2], rad, body_tris))
+        self._draw_strips(image, jobs, faces, offsets, supersampling)
         return image, drawn
+
+    def _draw_strips(self, image: np.ndarray, jobs: list, faces: np.ndarray, offsets: np.ndarray, s: int) -> None:
+        """The rolling-shutter counterpart of ``_draw_tiles``: per group ``(box, row_lo, uv (h, n,
+        m, V, 2), depth (h, n, m, V), radiance (h, n, m, V), body triangles per row or None)``, one
+        tile per (row, instant), all tiles of a group on a page built and read back at once, and
+        only each tile's own row added to ``image`` (divided by the n instants)."""
+        H, W = image.shape
+        pending, pos_parts, rad_parts, face_parts = [], [], [], []
+        x = y = shelf_h = 0
+        n_verts = 0
+
+        def flush():
+            nonlocal pending, pos_parts, rad_parts, face_parts, n_verts
+            if not pending:
+                return
+            page_w = max(int(ax.max()) + tw for (_, tw, _), ax, _, _ in pending)
+            page_h = max(int(ay.max()) + th for (_, _, th), _, ay, _ in pending)
+            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
+                               np.concatenate(face_parts), page_w, page_h)
+            for (job, tw, th), ax, ay, ks in pending:
+                (u0, v0, _, _), row_lo, uv = job[0], job[1], job[2]
+                n = uv.shape[1]
+                j = ks // n
+                strip = row_lo + j - v0  # the tile's own row, counted from its top
+                rows = (ay + strip * s)[:, None] + np.arange(s)
+                cols = ax[:, None] + np.arange(tw)
+                blk = atlas[rows[:, :, None], cols[:, None, :]]  # (T, s, tw)
+                blk = blk.reshape(len(ks), s, tw // s, s).mean(axis=(1, 3)) / n
+                acc = np.zeros((uv.shape[0], tw // s), np.float32)
+                np.add.at(acc, j - j.min(), blk)
+                _paste(image, acc[:j.max() - j.min() + 1], u0, row_lo + int(j.min()))
+            pending, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
+
+        sized = []
+        for job in jobs:
+            u0, v0, u1, v1 = job[0]
+            tw, th = (u1 - u0 + 1) * s, (v1 - v0 + 1) * s
+            if tw > self.atlas_px or th > self.atlas_px:
+                raise RenderError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px} px atlas "
+                                  f"holds at supersampling {s}: lower render.supersampling or move it away")
+            sized.append((job, tw, th))
+        if not sized:
+            return
+        area = sum(tw * th * job[2].shape[0] * job[2].shape[1] for job, tw, th in sized)
+        shelf_w = int(min(self.atlas_px, max(max(tw for _, tw, _ in sized), math.ceil(1.25 * math.sqrt(area)))))
+
+        for job, tw, th in sized:
+            (u0, v0, _, _), row_lo, uv, z, rad, body_tris = job
+            h, n, m, V = uv.shape[:4]
+            origin = np.array([u0, v0], float)
+            fm = (faces[None] + (np.arange(m) * V)[:, None, None]).reshape(-1, 3)  # one tile's faces
+            total, k = h * n, 0
+            while k < total:
+                k0, xs, ys = k, [], []
+                while k < total:  # lay tiles on shelves until the page is full
+                    if x + tw > shelf_w:
+                        x, y, shelf_h = 0, y + shelf_h, 0
+                    if y + th > self.atlas_px:
+                        break
+                    xs.append(x)
+                    ys.append(y)
+                    x += tw
+                    shelf_h = max(shelf_h, th)
+                    k += 1
+                if xs:
+                    ks = np.arange(k0, k)
+                    j, i = ks // n, ks % n
+                    ax, ay = np.array(xs), np.array(ys)
+                    corner = np.stack([ax, ay], axis=1).astype(float)
+                    tuv = uv[j, i]  # (T, m, V, 2)
+                    at = corner[:, None, None, :] + (tuv - origin + 0.5 - offsets[i][:, None, None, :]) * s
+                    pos_parts.append(np.concatenate([at, -z[j, i][..., None]], axis=-1).reshape(-1, 3))
+                    rad_parts.append(rad[j, i].reshape(-1))
+                    # a triangle wholly a pixel above or below its tile's row covers none of that
+                    # row's samples (they lie within half a pixel of its centre): left out
+                    tv = tuv[..., 1].reshape(len(ks), m * V)[:, fm]  # (T, F, 3)
+                    row = (row_lo + j)[:, None]
+                    keep = (tv.max(axis=2) >= row - 1.0) & (tv.min(axis=2) <= row + 1.0)
+                    face_parts.append((fm[None] + (np.arange(len(ks)) * m * V)[:, None, None] + n_verts)[keep])
+                    n_verts += len(ks) * m * V
+                    if body_tris is not None:
+                        for t, (jj, ii) in enumerate(zip(j, i)):
+                            for bpos, bfaces in body_tris[jj][ii] if body_tris[jj] else ():
+                                at_b = pixels_to_atlas(bpos[:, :2], origin, corner[t], s, offsets[ii])
+                                bp, bf = _clip_to_box(np.concatenate([at_b, -bpos[:, 2:3]], axis=1), bfaces,
+                                                      (ax[t], ay[t], ax[t] + tw, ay[t] + th))
+                                if len(bf):
+                                    pos_parts.append(bp)
+                                    rad_parts.append(np.zeros(len(bp)))
+                                    face_parts.append(bf + n_verts)
+                                    n_verts += len(bp)
+                    pending.append(((job, tw, th), ax, ay, ks))
+                if k < total:
+                    flush()
+                    x = y = shelf_h = 0
+        flush()
 
     def _draw_tiles(self, image: np.ndarray, jobs: list, faces: np.ndarray, s: int, n: int) -> None:
         """Draw tiles into atlas pages and add their box-filtered pixels, divided by the ``n``
@@ -262,8 +354,7 @@ class Renderer:
 
         ``jobs``: per group of markers ``(box (u0, v0, u1, v1), number of tiles, tiles())``, where
         ``tiles()`` yields per tile (projected cap vertices (m, V, 2), their depths (m, V), radiance
-        (m, V), body triangles, sub-pixel offset (2,), strip): ``strip`` None adds the whole tile,
-        an int k adds only its row k (a rolling-shutter row drawn at its own instant).
+        (m, V), body triangles, sub-pixel offset (2,)).
         """
         H, W = image.shape
         pending, pos_parts, rad_parts, face_parts = [], [], [], []
@@ -278,14 +369,9 @@ class Renderer:
             page_h = max(t[1] + t[3] for t in pending)
             atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
                                np.concatenate(face_parts), page_w, page_h)
-            for ax, ay, tw, th, (u0, v0), strip in pending:
-                if strip is None:
-                    blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
-                    _paste(image, blk / n, u0, v0)
-                else:
-                    a = ay + strip * s
-                    blk = atlas[a:a + s, ax:ax + tw].reshape(1, s, tw // s, s).mean(axis=(1, 3))
-                    _paste(image, blk / n, u0, v0 + strip)
+            for ax, ay, tw, th, (u0, v0) in pending:
+                blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
+                _paste(image, blk / n, u0, v0)
             pending, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
 
         sized = []
@@ -303,7 +389,7 @@ class Renderer:
 
         for u0, v0, tw, th, _, tiles in sized:
             origin = np.array([u0, v0], float)
-            for uv, z, rad, body_tris, offset, strip in tiles():
+            for uv, z, rad, body_tris, offset in tiles():
                 if x + tw > shelf_w:
                     x, y, shelf_h = 0, y + shelf_h, 0
                 if y + th > self.atlas_px:
@@ -326,7 +412,7 @@ class Renderer:
                         rad_parts.append(np.zeros(len(bp)))
                         face_parts.append(bf + n_verts)
                         n_verts += len(bp)
-                pending.append((x, y, tw, th, (u0, v0), strip))
+                pending.append((x, y, tw, th, (u0, v0)))
                 x += tw
                 shelf_h = max(shelf_h, th)
         flush()
