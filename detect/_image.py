@@ -47,8 +47,10 @@ def background(image: np.ndarray) -> tuple[float, float]:
     below which the quantisation dominates.
     """
     rows, cols, right = _grid(image)
-    a = image[rows, cols].astype(np.float64).ravel()
-    b = image[rows, right].astype(np.float64).ravel()
+    # Integer images stay integers (exact, and the partitions are cheaper); floats go to float64.
+    work = np.int32 if image.dtype.kind == "u" else np.float64
+    a = image[rows, cols].astype(work).ravel()
+    b = image[rows, right].astype(work).ravel()
     k = a.size // 2  # upper medians: np.partition is several times cheaper than np.median
     med = float(np.partition(a, k)[k])
     sigma = 1.4826 / np.sqrt(2.0) * float(np.partition(np.abs(a - b), k)[k]) if b.size == a.size else 0.0

@@ -144,7 +144,7 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
     u_w, v_w = comp.u_w[sel], comp.v_w[sel]
     # A filled ellipse of moment covariance S has area 4 pi sqrt(det S): the silhouette's area,
     # robust to saturation and to the threshold (the pixel count is neither).
-    moment_area = 4.0 * np.pi * np.sqrt(np.linalg.det(cov))
+    moment_area = 4.0 * np.pi * np.sqrt(cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0])
     if camera is not None:
         ratio = axis_ratio(cov, expected_covariance(np.stack([u_w, v_w], -1), camera, moment_area))
     else:

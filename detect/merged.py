@@ -45,8 +45,12 @@ def continuous_covariance(cxx, cyy, cxy) -> np.ndarray:
     """(..., 2, 2) covariance of the continuous shape from pixel-centre moments (px^2), with the
     pixel's own variance removed and the result kept positive definite."""
     cxx, cyy, cxy = (np.asarray(a, dtype=float) for a in (cxx, cyy, cxy))
-    cov = np.stack([np.stack([cxx - PIXEL_VARIANCE, cxy], -1), np.stack([cxy, cyy - PIXEL_VARIANCE], -1)], -2)
-    cov = np.nan_to_num(cov, nan=0.0)
+    cov = np.empty(np.broadcast_shapes(cxx.shape, cyy.shape, cxy.shape) + (2, 2))
+    cov[..., 0, 0] = cxx - PIXEL_VARIANCE
+    cov[..., 1, 1] = cyy - PIXEL_VARIANCE
+    cov[..., 0, 1] = cov[..., 1, 0] = cxy
+    if not np.isfinite(cov).all():
+        cov = np.nan_to_num(cov, nan=0.0)
     tr = cov[..., 0, 0] + cov[..., 1, 1]
     det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] ** 2
     low = tr / 2.0 - np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
@@ -61,9 +65,18 @@ def continuous_covariance(cxx, cyy, cxy) -> np.ndarray:
 def axis_ratio(cov: np.ndarray, expected: np.ndarray | None = None) -> np.ndarray:
     """Minor/major axis ratio of the moment ellipse ``cov`` (..., 2, 2), in [0, 1]; with
     ``expected`` (..., 2, 2), of ``expected^-1/2 cov expected^-1/2`` (only its shape matters)."""
-    m = cov if expected is None else np.linalg.solve(expected, cov)
-    tr = m[..., 0, 0] + m[..., 1, 1]
-    det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+    if expected is None:
+        m = cov
+        tr = m[..., 0, 0] + m[..., 1, 1]
+        det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+    else:
+        # The eigenvalues of expected^-1 cov are those of adj(expected) cov over det(expected) > 0,
+        # and only their ratio is wanted: tr and det of adj(expected) cov, no 2 x 2 solves.
+        e, c = expected, cov
+        tr = (e[..., 1, 1] * c[..., 0, 0] - e[..., 0, 1] * c[..., 1, 0]
+              - e[..., 1, 0] * c[..., 0, 1] + e[..., 0, 0] * c[..., 1, 1])
+        det = ((e[..., 0, 0] * e[..., 1, 1] - e[..., 0, 1] * e[..., 1, 0])
+               * (c[..., 0, 0] * c[..., 1, 1] - c[..., 0, 1] * c[..., 1, 0]))
     disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
     lo, hi = tr / 2.0 - disc, tr / 2.0 + disc
     with np.errstate(invalid="ignore", divide="ignore"):
