@@ -326,7 +326,8 @@ class Tracker:
         b = geo.undistort(1, b)
         m = match_stereo(geo.F, a, b, threshold_px=s.threshold_px, margin_px=s.margin_px, metric=s.metric)
         src = np.concatenate([m.pairs, m.ambiguous_pairs]).astype(np.int64)
-        amb = np.r_[np.zeros(len(m.pairs), bool), np.ones(len(m.ambiguous_pairs), bool)]
+        amb = np.zeros(len(src), bool)
+        amb[len(m.pairs):] = True
         X = triangulate(geo.P1, geo.P2, a[src[:, 0]], b[src[:, 1]], s.method, F=geo.F)
         rep = reprojection_error(geo.P1, geo.P2, X, a[src[:, 0]], b[src[:, 1]])
         # A pairing whose rays meet behind either camera is no marker.
@@ -336,7 +337,8 @@ class Tracker:
         used2 = np.zeros(len(b), bool)
         used1[src[:, 0]] = True
         used2[src[:, 1]] = True
-        n_unmatched = np.array([np.sum(~used1 & np.all(np.isfinite(a), 1)), np.sum(~used2 & np.all(np.isfinite(b), 1))])
+        n_unmatched = np.array([np.count_nonzero(~used1 & np.isfinite(a).all(1)),
+                                np.count_nonzero(~used2 & np.isfinite(b).all(1))])
         cov = None
         if s.centroid_sigma_px is not None and len(X):
             ok = np.all(np.isfinite(X), axis=1)
