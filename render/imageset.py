@@ -213,11 +213,18 @@ def package_versions() -> dict:
     return out
 
 
+#: other calibration layouts a render can write beside calibration.yaml
+EXPORTS = ("sksurgery",)
+
+
 class ImageSetWriter:
     """Collects an image set in a hidden staging folder; ``commit`` puts it in place."""
 
-    def __init__(self, out_dir, scenario: Scenario, *, overwrite: bool = False):
+    def __init__(self, out_dir, scenario: Scenario, *, overwrite: bool = False, export: tuple = ()):
         text = calibration_text(scenario.rig)  # refuses what the format cannot hold, before any folder
+        bad = sorted(set(export) - set(EXPORTS))
+        if bad:
+            raise ImageSetError(f"export must be one of {', '.join(EXPORTS)}, got {bad[0]!r}")
         self._staged = StagedOutput(out_dir, overwrite)
         self.out, self.stage, self.scenario = self._staged.out, self._staged.stage, scenario
         try:
@@ -228,6 +235,11 @@ class ImageSetWriter:
             self._frames, self._markers, self._poses = [], [], []
             self._put("scenario.toml", scenario.to_toml().encode())
             self._put("calibration.yaml", text.encode())
+            if "sksurgery" in export:
+                from .sksurgery import sksurgery_files
+
+                for name, data in sksurgery_files(scenario.rig).items():
+                    self._put(name, data)
         except BaseException:
             self._staged.abort()
             raise
@@ -356,7 +368,7 @@ class ImageSet:
         root = Path(root)
         if not root.is_dir():
             raise ImageSetError(f"{root}: no such folder")
-        rig = read_calibration(root / "calibration.yaml")
+        rig = read_rig(root)
         if (root / "frames.csv").is_file():
             numeric = tuple(c for c in FRAMES_COLUMNS if c != "image")
             cols = read_csv(root / "frames.csv", required=FRAMES_COLUMNS, numeric=numeric)
@@ -458,6 +470,24 @@ def pair_by_name(root: Path) -> tuple[list[FrameEntry], str]:
         pairing = "file name"
     entries = [FrameEntry(key[cam][s], cam, p) for cam in (0, 1) for s, p in stems[cam].items()]
     return entries, pairing
+
+
+def read_rig(root: Path) -> StereoRig:
+    """``calibration.yaml``, or scikit-surgery's layout when the folder has only that (the image
+    size then from the first image of cam0/)."""
+    from .sksurgery import has_sksurgery, read_sksurgery
+
+    if (root / "calibration.yaml").is_file() or not has_sksurgery(root):
+        return read_calibration(root / "calibration.yaml")
+    import cv2
+
+    first = sorted(p for p in (root / "cam0").glob("*") if p.suffix.lower() in IMAGE_SUFFIXES) \
+        if (root / "cam0").is_dir() else []
+    im = cv2.imread(str(first[0]), cv2.IMREAD_UNCHANGED) if first else None
+    if im is None:
+        raise ImageSetError(f"{root}: scikit-surgery calibration files but no readable image in cam0/ to take "
+                            f"the image size from")
+    return read_sksurgery(root, im.shape[1], im.shape[0])
 
 
 def load_image(path: Path, width: int, height: int) -> np.ndarray:

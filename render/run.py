@@ -127,8 +127,9 @@ def default_workers(frames: int) -> int:
 
 
 def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, backend: str | None = None,
-                     workers: int = 0, progress: bool = True) -> RenderSummary:
-    """Render ``scenario`` into the image set ``out_dir`` (see ``imageset``)."""
+                     workers: int = 0, progress: bool = True, export: tuple = ()) -> RenderSummary:
+    """Render ``scenario`` into the image set ``out_dir`` (see ``imageset``); ``export`` names
+    other calibration layouts to write beside calibration.yaml (``("sksurgery",)``)."""
     from tracksynth.progress import Progress
 
     from .gl import select_backend
@@ -144,7 +145,7 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
     workers = workers or default_workers(scenario.frames)
     if not scenario.tools:
         notes.append("the scenario has no tools: the images hold no marker")
-    writer = ImageSetWriter(out_dir, scenario, overwrite=overwrite)
+    writer = ImageSetWriter(out_dir, scenario, overwrite=overwrite, export=tuple(export))
     for n in notes:
         log.warning("%s", n)
     t0 = time.perf_counter()

@@ -153,7 +153,8 @@ def render_frames(scenario, frames=None, *, backend: str | None = None, renderer
             r.close()
 
 
-def write_image_set(frames, scenario: Scenario, out, *, overwrite: bool = False, extra: dict | None = None):
+def write_image_set(frames, scenario: Scenario, out, *, overwrite: bool = False, extra: dict | None = None,
+                    export: tuple = ()):
     """Write rendered :class:`StereoFrame` objects as an image set (the public format).
 
     Parameters
@@ -164,6 +165,9 @@ def write_image_set(frames, scenario: Scenario, out, *, overwrite: bool = False,
         The scenario they were rendered from (written as ``scenario.toml``).
     out : path
         Output folder: absent or empty, or a tracksynth output with ``overwrite``.
+    export : tuple of str
+        Other calibration layouts to write beside calibration.yaml: ``("sksurgery",)`` writes
+        scikit-surgerycalibration's text files (:mod:`.sksurgery`).
 
     Returns
     -------
@@ -180,7 +184,7 @@ def write_image_set(frames, scenario: Scenario, out, *, overwrite: bool = False,
     """
     from .imageset import ImageSetWriter
 
-    writer = ImageSetWriter(out, scenario, overwrite=overwrite)
+    writer = ImageSetWriter(out, scenario, overwrite=overwrite, export=tuple(export))
     try:
         for sf in frames:
             for cf in sf.cameras:

@@ -69,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-noise", action="store_true", help="noise-free images (the deterministic sensor chain)")
     r.add_argument("--overwrite", action="store_true", help="replace an existing image set in --out")
     r.add_argument("--gl", choices=("osmesa", "egl"), help="OpenGL backend (default: $PYOPENGL_PLATFORM or osmesa)")
+    r.add_argument("--export", action="append", choices=("sksurgery",), default=[],
+                   help="also write another calibration layout: sksurgery (scikit-surgerycalibration's text files)")
     r.add_argument("--workers", type=int, default=0,
                    help="render processes (default: 1 below 200 frames, else one per core; the result is the same)")
     r.set_defaults(func=_cmd_render)

@@ -217,11 +217,11 @@ def track_command(args) -> str:
 
 
 def _track(args, d: Path, files) -> str:
-    from tracksynth.render.imageset import read_calibration
+    from tracksynth.render.imageset import read_calibration, read_rig
     from tracksynth.triangulate import ToolCatalog, ToolDefinitionWarning, Tracker, TrackerSettings, ToolStatus
 
-    calibration = Path(args.calibration) if getattr(args, "calibration", None) else d / "calibration.yaml"
-    rig = read_calibration(calibration)
+    # --calibration, else the set's calibration.yaml (or its scikit-surgery files)
+    rig = read_calibration(Path(args.calibration)) if getattr(args, "calibration", None) else read_rig(d)
     tools = load_tools(Path(args.tools) if args.tools else d / "scenario.toml")
     sigma = args.centroid_sigma_px if args.centroid_sigma_px and args.centroid_sigma_px > 0 else None
     settings = TrackerSettings(threshold_px=args.threshold_px, margin_px=args.margin_px, metric=args.metric,
@@ -244,8 +244,8 @@ def _track(args, d: Path, files) -> str:
 
     lines = [f"tracked {len(frames)} frames, {len(tools)} tool{'s' if len(tools) > 1 else ''} -> {out} "
              f"({seconds:.2f} s, {len(frames) / max(seconds, 1e-9):.0f} frames/s)"]
-    if calibration != d / "calibration.yaml":
-        lines.append(f"  calibration: {calibration} (not the set's)")
+    if getattr(args, "calibration", None) and Path(args.calibration) != d / "calibration.yaml":
+        lines.append(f"  calibration: {args.calibration} (not the set's)")
     for t in tools:
         ps = [r.tools[t.name] for r in results]
         found = [p for p in ps if p.found]
