@@ -165,7 +165,12 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
 def _jacobian(camera: Camera, xy: np.ndarray) -> np.ndarray:
     """(..., 2, 2) d(pixels)/d(normalised) at ``xy``: ``K``'s focal lengths times the distortion
     Jacobian."""
-    jac = camera.distortion_jacobian(np.asarray(xy, dtype=float))
+    xy = np.asarray(xy, dtype=float)
+    if not camera.has_distortion:  # the distortion Jacobian is then exactly the identity
+        jac = np.zeros(xy.shape[:-1] + (2, 2))
+        jac[..., 0, 0], jac[..., 1, 1] = camera.fx_px, camera.fy_px
+        return jac
+    jac = camera.distortion_jacobian(xy)
     return jac * np.array([camera.fx_px, camera.fy_px])[:, None]
 
 
