@@ -390,13 +390,21 @@ def heatmaps(out, step: float = 1.0) -> list[str]:
         vs = pts[:, 2 if fig.is_3d else 1].reshape(shape)
         im = ax.pcolormesh(xs, vs, mag, shading="nearest", cmap="viridis")
         i = np.unravel_index(np.argmax(mag), shape)
-        ax.plot(xs[i], vs[i], "wx", ms=9, mew=2, label=f"max {mag[i]:.4f} at ({xs[i]:g}, {vs[i]:g})")
+        # markers seen on every colour of viridis: a filled magenta cross edged in black, a
+        # vermillion ring edged in white, inside the axes (padded below)
+        ax.plot(xs[i], vs[i], marker="X", ls="none", ms=11, mfc="magenta", mec="black", mew=1.2,
+                zorder=5, label=f"max {mag[i]:.4f} at ({xs[i]:g}, {vs[i]:g})")
         pp = paper_points.get(fig.key)
         if pp is not None:
-            ax.plot(pp[0], pp[-1], "o", mfc="none", mec="r", ms=10, mew=1.5, label="paper's point")
+            ax.plot(pp[0], pp[-1], marker="o", ls="none", mfc="none", mec="white", ms=13, mew=3.5, zorder=4)
+            ax.plot(pp[0], pp[-1], marker="o", ls="none", mfc="none", mec="#D55E00", ms=13, mew=1.8, zorder=4,
+                    label="paper's point")
+        for lim, v in ((ax.set_xlim, xs), (ax.set_ylim, vs)):  # room for markers on the border
+            pad = 0.05 * (v.max() - v.min())
+            lim(v.min() - pad, v.max() + pad)
         ax.set_xlabel("x (cm)")
         ax.set_ylabel("z (cm)" if fig.is_3d else "y (cm)")
-        ax.legend(loc="lower center", fontsize=7, framealpha=0.8)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=7, frameon=False)
         return im
 
     for fig in FIGURES.values():

@@ -12,7 +12,7 @@ RMS percentage difference.
 
 ``tracksynth run tool-tip-crf --out DIR`` writes ``table1.csv`` and ``table2.csv`` (the paper's
 columns, the paper's values beside the reproduced ones), ``orientations.csv`` (every orientation's
-statistics), ``fig3.png`` (95 % covariance ellipses, predicted red and simulated green, like
+statistics), ``fig3.png`` (95 % covariance ellipses, predicted blue and simulated orange, like
 Figure 3) and ``report.md``.
 
 Choices the paper leaves open (:data:`CHOICES`, also written into the report):
@@ -321,7 +321,8 @@ def figure3(results: list[CaseResult], path) -> bool:
     fig = plt.figure(figsize=(5.5 * len(picks), 5.2))
     for i, r in enumerate(picks):
         ax = fig.add_subplot(1, len(picks), i + 1, projection="3d")
-        m = max(_ellipses(ax, r.cov_pred[0], "red", "predicted"), _ellipses(ax, r.cov_sim[0], "green", "simulated"))
+        # Okabe-Ito blue and orange: told apart with any colour vision
+        m = max(_ellipses(ax, r.cov_pred[0], "#0072B2", "predicted"), _ellipses(ax, r.cov_sim[0], "#E69F00", "simulated"))
         ax.set_xlim(-m, m)
         ax.set_ylim(-m, m)
         ax.set_zlim(-m, m)
