@@ -225,12 +225,13 @@ class Renderer:
             hi = np.floor(uv.max(axis=(0, 1, 2, 3)) + 0.5).astype(int) + margin_px
             return np.array([lo[0], min(lo[1], row_lo), hi[0], max(hi[1], row_hi)])
 
-        span = {}
+        span, own = {}, {}  # per marker: the rows it needs, and its caps over them
         boxes = []
         for k in idx:
             need = np.nonzero(relevant[:, k])[0]
             span[k] = (int(need.min()), int(need.max()))
-            boxes.append(box_of(caps(*span[k], [k])[3], *span[k]))
+            own[k] = caps(*span[k], [k])
+            boxes.append(box_of(own[k][3], *span[k]))
         boxes = np.array(boxes)
         offsets = geometry.pass_offsets(n, supersampling)
         faces = geometry.cap_template(n_rim, n_rings)[2]
@@ -240,7 +241,7 @@ class Renderer:
             members = idx[g]
             row_lo = min(span[k][0] for k in members)
             row_hi = max(span[k][1] for k in members)
-            verts, rad, _, uv = caps(row_lo, row_hi, members)
+            verts, rad, _, uv = own[members[0]] if len(members) == 1 else caps(row_lo, row_hi, members)
             u0, v0, u1, v1 = (int(x) for x in box_of(uv, row_lo, row_hi))
             if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
                 continue
