@@ -27,9 +27,9 @@ def run(scenario, frames):
     r = Renderer()
     try:
         render_camera_frame(r, scenario, 0, 0)  # context and shaders, not counted
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         cfs = [render_camera_frame(r, scenario, f, c) for f in range(frames) for c in (0, 1)]
-        seconds = time.perf_counter() - t
+        seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
     finally:
         r.close()
     err = []
@@ -41,7 +41,7 @@ def run(scenario, frames):
             ok = d.min(axis=1) < 1.0
             err.append(uv[d.argmin(axis=1)][ok] - truth[ok])
     err = np.concatenate(err)
-    return frames / seconds, float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))), cfs
+    return frames / seconds, frames / cpu, float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))), cfs
 
 
 def main(argv=None):
@@ -56,8 +56,8 @@ def main(argv=None):
     rolling = base.replace(timing=dataclasses.replace(
         tm, camera1=dataclasses.replace(tm.camera1, readout_s=a.readout_ms * 1e-3),
         camera2=dataclasses.replace(tm.camera2, readout_s=a.readout_ms * 1e-3)))
-    g_rate, g_rms, _ = run(base, a.frames)
-    r_rate, r_rms, cfs = run(rolling, a.frames)
+    g_rate, g_cpu, g_rms, _ = run(base, a.frames)
+    r_rate, r_cpu, r_rms, cfs = run(rolling, a.frames)
     from tracksynth.scene.pose import apply
 
     moved = []
@@ -67,9 +67,11 @@ def main(argv=None):
         uv0 = rolling.rig.cameras()[cf.camera].project(apply(R[0], p[0], rolling.tools[0].tool.markers) @ T.R.T + T.t)
         moved.append(np.linalg.norm(uv0 - np.array([[m[6], m[7]] for m in cf.markers]), axis=1))
     print(f"default scenario, {a.frames} frames, one process, to memory, noise off")
-    print(f"  global shutter            {g_rate:7.1f} pairs/s   centroid - truth RMS {g_rms:.4f} px")
-    print(f"  rolling, {a.readout_ms:g} ms readout   {r_rate:7.1f} pairs/s   centroid - truth RMS {r_rms:.4f} px")
-    print(f"  rolling / global speed    {r_rate / g_rate:7.2f}x")
+    print(f"  global shutter            {g_rate:7.1f} pairs/s ({g_cpu:6.1f} per CPU second, OpenGL threads "
+          f"included)   centroid - truth RMS {g_rms:.4f} px")
+    print(f"  rolling, {a.readout_ms:g} ms readout   {r_rate:7.1f} pairs/s ({r_cpu:6.1f} per CPU second)"
+          f"                           centroid - truth RMS {r_rms:.4f} px")
+    print(f"  rolling / global speed    {r_rate / g_rate:7.2f}x wall, {r_cpu / g_cpu:.2f}x CPU")
     print(f"  markers moved by the rolling shutter from the frame's instant: "
           f"{np.mean(np.concatenate(moved)):.2f} px on average")
 
