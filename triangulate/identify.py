@@ -68,6 +68,9 @@ class ToolStatus(enum.IntFlag):
     REGISTRATION = 16
 
 
+_NOT_FOUND = int(ToolStatus.NOT_FOUND)  # as a plain int: IntFlag arithmetic is slow in a hot loop
+
+
 def _distances(p: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
 
@@ -347,7 +350,7 @@ class ToolMatch:
 
     @property
     def found(self) -> bool:
-        return not (self.status & ToolStatus.NOT_FOUND)
+        return not (int(self.status) & _NOT_FOUND)
 
 
 def _not_found(tool: MarkerTool) -> ToolMatch:
@@ -538,8 +541,10 @@ def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: d
         return m if m is not None else _best(catalog._models[i], P, D, tol, catalog, forbid, free, prev, forbid_bits)
 
     matches = {i: one(i) for i in pending}
+    # The points each found match claims (a Python set: the tests below are on a handful of ints).
+    claims = {i: set(m.index[m.index >= 0].tolist()) if m.found else None for i, m in matches.items()}
     while pending:
-        found = [i for i in pending if matches[i].found]
+        found = [i for i in pending if claims[i] is not None]
         if not found:
             break
         # The most complete, then the most exact claim wins its points.
@@ -553,12 +558,14 @@ def identify_tools(points_mm, catalog: ToolCatalog, *, sources=None, previous: d
         if forbid is not None:
             taken |= forbid[used].any(axis=0)
         free &= ~taken
+        taken_set = set(np.flatnonzero(taken).tolist())
         for i in pending:
-            if matches[i].found and np.any(taken[matches[i].index[matches[i].index >= 0]]):
-                if set(matches[i].index[matches[i].index >= 0]) == set(used) and matches[i].n_markers == m.n_markers:
+            if claims[i] is not None and not taken_set.isdisjoint(claims[i]):
+                if claims[i] == claims[win] and matches[i].n_markers == m.n_markers:
                     # Another tool fits these very points as well (a twin definition).
                     result[m.tool] = m = dataclasses.replace(m, status=m.status | ToolStatus.AMBIGUOUS)
                 matches[i] = one(i)
+                claims[i] = set(matches[i].index[matches[i].index >= 0].tolist()) if matches[i].found else None
     for i in pending:
         result[catalog.tools[i].name] = matches[i] if matches[i].found else _not_found(catalog.tools[i])
     return {name: result[name] for name in catalog.names}

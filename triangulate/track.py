@@ -93,6 +93,7 @@ class TrackerSettings:
             raise TrackError(f"method must be one of {', '.join(map(repr, METHODS))}, got {self.method!r}")
 
 
+_NOT_FOUND = int(ToolStatus.NOT_FOUND)
 _NAN33, _NAN3 = np.full((3, 3), np.nan), np.full(3, np.nan)  # copied, never handed out
 
 
@@ -134,7 +135,7 @@ class ToolPose:
 
     @property
     def found(self) -> bool:
-        return not (self.status & ToolStatus.NOT_FOUND)
+        return not (int(self.status) & _NOT_FOUND)
 
     @property
     def quat_wxyz(self) -> np.ndarray:
