@@ -5,9 +5,10 @@ calibration. Points are in camera-1 coordinates (mm); image coordinates in pixel
 maps frame B into frame A.
 """
 
-from .calibration_error import (CALIBRATION_ERROR_FIELDS, CalibrationError, CalibrationModelError,
-                                calibration_jacobian, draw_calibration_error, perturb_rig, point_calibration_error,
-                                tip_calibration_covariance, tool_calibration_error)
+from .calibration_error import (CALIBRATION_ERROR_FIELDS, CALIBRATION_SIGMA_FIELDS, CalibrationError,
+                                CalibrationModelError, calibration_jacobian, draw_calibration_error, perturb_rig,
+                                point_calibration_error, resolve_calibration_error, tip_calibration_covariance,
+                                tool_calibration_error)
 from .identify import (IdentifyError, ToolCatalog, ToolDefinitionWarning, ToolMatch, ToolStatus, identify_tools,
                        tool_symmetries)
 from .matching import METRICS, MatchingError, StereoMatches, epipolar_distance, match_stereo
@@ -22,9 +23,9 @@ from .triangulation import (METHODS, StereoGeometry, Triangulated, Triangulation
 
 __all__ = [
     # calibration error
-    "CALIBRATION_ERROR_FIELDS", "CalibrationError", "CalibrationModelError", "calibration_jacobian",
-    "draw_calibration_error", "perturb_rig", "point_calibration_error", "tip_calibration_covariance",
-    "tool_calibration_error",
+    "CALIBRATION_ERROR_FIELDS", "CALIBRATION_SIGMA_FIELDS", "CalibrationError", "CalibrationModelError",
+    "calibration_jacobian", "draw_calibration_error", "perturb_rig", "point_calibration_error",
+    "resolve_calibration_error", "tip_calibration_covariance", "tool_calibration_error",
     # identify
     "IdentifyError", "ToolCatalog", "ToolDefinitionWarning", "ToolMatch", "ToolStatus", "identify_tools", "tool_symmetries",
     # matching

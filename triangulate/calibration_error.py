@@ -279,3 +279,61 @@ def tip_calibration_covariance(rig: StereoRig, tool: MarkerTool, R, t, cov, meth
     for n in range(len(X)):
         G += (np.eye(3) / len(X) - skew(d) @ Ainv @ skew(Y[n])) @ J[n]
     return G @ C @ G.T
+
+
+#: keys of a calibration-error table that state an uncertainty to draw from (see
+#: ``resolve_calibration_error``): standard deviations field by field, or a 14x14 covariance
+CALIBRATION_SIGMA_FIELDS = tuple(f"sigma.{f}" for f in _SHAPES) + ("cov",)
+
+
+def resolve_calibration_error(settings: dict, rng: np.random.Generator | None = None) -> CalibrationError:
+    """A calibration error from a table such as a sweep's ``track.calibration_error.*``.
+
+    Parameters
+    ----------
+    settings : dict
+        Given errors by field name (``T_err_mm = [0.1, 0, 0]``, ...; the mean), and optionally an
+        uncertainty to draw from around them: ``sigma.<field>`` standard deviations (or a nested
+        ``sigma`` table of them), or ``cov``, a 14x14 covariance in ``PARAMETERS`` order.
+    rng : numpy.random.Generator, optional
+        Needed when an uncertainty is given: a sweep passes one seeded by (cell, repeat), so each
+        repeat draws its own error.
+
+    Returns
+    -------
+    CalibrationError
+        The given error plus the draw.
+
+    Examples
+    --------
+    >>> resolve_calibration_error({"T_err_mm": [0.5, 0.0, 0.0]}).T_err_mm
+    (0.5, 0.0, 0.0)
+    >>> e = resolve_calibration_error({"sigma.f_err_px": [1.0, 1.0]}, np.random.default_rng(0))
+    >>> bool(e.f_err_px != (0.0, 0.0)) and e.T_err_mm == (0.0, 0.0, 0.0)
+    True
+    """
+    if not isinstance(settings, dict):
+        raise CalibrationModelError(f"calibration_error must be a table, got {type(settings).__name__}")
+    given, sigma, cov = {}, {}, None
+    for k, v in settings.items():
+        if k == "sigma" and isinstance(v, dict):
+            sigma.update(v)
+        elif k.startswith("sigma."):
+            sigma[k[len("sigma."):]] = v
+        elif k == "cov":
+            cov = v
+        else:
+            given[k] = v
+    for name in list(given) + list(sigma):
+        if name not in _SHAPES:
+            raise CalibrationModelError(f"calibration_error.{name} is not a field (fields: {', '.join(_SHAPES)}; "
+                                        f"sigma.<field>, cov)")
+    e = CalibrationError(**given)
+    if not sigma and cov is None:
+        return e
+    if rng is None:
+        raise CalibrationModelError("calibration_error states an uncertainty (sigma or cov): a draw needs a generator")
+    if sigma and cov is not None:
+        raise CalibrationModelError("calibration_error: give sigma.<field> or cov, not both")
+    d = draw_calibration_error(rng, CalibrationError(**sigma)) if sigma else draw_calibration_error(rng, cov=cov)
+    return CalibrationError.from_vector(e.as_vector() + d.as_vector())

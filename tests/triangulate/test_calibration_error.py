@@ -158,3 +158,25 @@ def test_the_tip_covariance_is_the_spread_of_tip_errors_over_drawn_calibrations(
     se = np.sqrt((np.outer(np.diag(C), np.diag(C)) + C ** 2) / n)
     assert np.all(np.abs(S - C) <= 5 * se)
     assert np.sqrt(np.trace(C)) > 0.1  # mm
+
+
+def test_a_sweep_table_resolves_to_given_errors_plus_a_draw_per_generator():
+    from tracksynth.triangulate.calibration_error import resolve_calibration_error
+
+    given = {"T_err_mm": [0.5, 0.0, 0.0], "k1_err": [1e-3, 0.0]}
+    assert resolve_calibration_error(given) == CalibrationError(T_err_mm=(0.5, 0, 0), k1_err=(1e-3, 0))
+    table = {**given, "sigma.R_err_rotvec_rad": [1e-4, 2e-4, 3e-4], "sigma": {"c_err_px": [[0.3, 0.3], [0.0, 0.0]]}}
+    n = 3000
+    x = np.array([resolve_calibration_error(table, np.random.default_rng(np.random.SeedSequence(9, spawn_key=(k,))))
+                  .as_vector() for k in range(n)])
+    np.testing.assert_allclose(x[:, 3:6].mean(axis=0), [0.5, 0, 0], atol=1e-12)  # given, not drawn
+    np.testing.assert_allclose(x[:, 0:3].std(axis=0), [1e-4, 2e-4, 3e-4], rtol=5 / np.sqrt(2 * n))
+    np.testing.assert_allclose(x[:, 0:3].mean(axis=0), 0.0, atol=5 * 3e-4 / np.sqrt(n))
+    np.testing.assert_allclose(x[:, 8:10].std(axis=0), [0.3, 0.3], rtol=5 / np.sqrt(2 * n))
+    assert np.all(x[:, 10:12] == 0.0)
+    same = [resolve_calibration_error(table, np.random.default_rng(4)) for _ in range(2)]
+    assert same[0] == same[1]  # a seeded generator: the same draw
+    with pytest.raises(CalibrationModelError, match="needs a generator"):
+        resolve_calibration_error(table)
+    with pytest.raises(CalibrationModelError, match="sigma.T_eror_mm|T_eror_mm is not a field"):
+        resolve_calibration_error({"sigma.T_eror_mm": [1, 1, 1]}, np.random.default_rng(0))
