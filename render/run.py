@@ -160,9 +160,10 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
         else:
             # concurrent.futures rather than multiprocessing.Pool: a worker that dies (killed, out of
             # memory) raises BrokenProcessPool here instead of hanging the render for ever
-            pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
-                                       initargs=(scenario, backend, os.getpid()))
-            results = pool.map(_render_pair, frames, chunksize=max(1, min(16, scenario.frames // (4 * workers))))
+            with _hangup_ignored():
+                pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
+                                           initargs=(scenario, backend, os.getpid()))
+                results = pool.map(_render_pair, frames, chunksize=max(1, min(16, scenario.frames // (4 * workers))))
         seen = set()
         for pair in results:
             for cf in pair:
@@ -193,6 +194,23 @@ def render_image_set(scenario: Scenario, out_dir, *, overwrite: bool = False, ba
             _worker.pop("renderer").close()
     return RenderSummary(out, scenario.frames, time.perf_counter() - t0, workers, (min(counts), max(counts)),
                          tuple(notes))
+
+
+class _hangup_ignored:
+    """SIGHUP ignored while worker processes start, so that they (and multiprocessing's resource
+    tracker) inherit that: a closed terminal hangs up the whole process group, and it is the
+    render's to handle (cli.main turns it into an orderly abort that kills the workers), not a
+    crash of each child with its own traceback."""
+
+    def __enter__(self):
+        self.before = None
+        if hasattr(signal, "SIGHUP") and threading.current_thread() is threading.main_thread():
+            self.before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    def __exit__(self, *exc):
+        if self.before is not None:
+            signal.signal(signal.SIGHUP, self.before)
+        return False
 
 
 def _stop(pool) -> None:

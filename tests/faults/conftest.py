@@ -4,9 +4,9 @@ scenarios, a small tmpfs, and a teardown that kills every process a test started
 Commands run as ``python -m tracksynth.scenarios.cli`` with this interpreter (so
 ``./dev test --oldest`` runs them on the oldest versions too), each in its own session, so that
 ``killpg`` in the teardown reaches its render workers as well. ``inject/sitecustomize.py`` is on
-their PYTHONPATH: ``TRACKSYNTH_FAULT`` pauses a command just before it writes a named file (after
-half of it is written under the temporary name), so that a kill, a race or a second writer lands
-at the moment the test means, every run.
+their PYTHONPATH: ``TRACKSYNTH_FAULT`` pauses a command just before it renames a named file into place (the
+file whole under its temporary name), or a render worker at a given frame, so that a kill, a
+signal, a race or a second writer lands at the moment the test means, every run.
 """
 
 from __future__ import annotations
@@ -88,7 +88,8 @@ class Cli:
         return self.start(*args, **kw).wait()
 
     def pause(self, name: str) -> tuple[str, Path, Path]:
-        """A TRACKSYNTH_FAULT that pauses before writing ``name``, with its READY and GO files."""
+        """A TRACKSYNTH_FAULT that pauses before ``name`` is renamed into place, with its READY and
+        GO files."""
         self._n += 1
         ready, go = self.tmp / f"ready{self._n}", self.tmp / f"go{self._n}"
         return f"pause|{name}|{ready}|{go}", ready, go

@@ -133,24 +133,45 @@ def test_kill_9_of_a_render_ends_its_workers_and_the_next_run_clears_its_staging
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # staging and lock file gone
 
 
-def test_sigterm_is_handled_like_ctrl_c(cli, scenario_file, tmp_path):
-    """Defect 3: SIGTERM printed nothing and left the staging folder and the workers."""
+@pytest.mark.parametrize("sig, rc, line", [
+    (signal.SIGTERM, 143, "terminated (SIGTERM)"),
+    (signal.SIGINT, 130, "interrupted"),
+    (signal.SIGHUP, 129, "terminated (SIGHUP)"),
+])
+def test_sigterm_is_handled_like_ctrl_c(cli, scenario_file, tmp_path, sig, rc, line):
+    """Defect 3: SIGTERM printed nothing and left the staging folder and the workers. The
+    signal goes to the whole process group, workers included, as a terminal or a service manager
+    sends it."""
     fault, ready, go = cli.pause("frame")
     r = cli.start("render", scenario_file, "--out", "out", "--workers", "2",
                   fault=fault.replace("pause|frame", "pause-frame|1"))
     cli.wait_for(ready, r)
-    os.kill(r.pid, signal.SIGTERM)
+    os.killpg(r.pid, sig)
     r.wait()
-    assert r.returncode == 143, r
-    assert one_line(r) == "tracksynth render: terminated (SIGTERM)"
+    assert r.returncode == rc, r
+    assert one_line(r) == f"tracksynth render: {line}"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".") or p.name == "out"]
     assert cli.wait_group_gone(r.pid) == []
 
 
 @pytest.mark.parametrize("command, name", [("detect", "detections.csv"), ("track", "tracks.csv")])
+def test_sigterm_of_detect_and_track_leaves_no_half_file(cli, copy_set, command, name):
+    d = copy_set()
+    if command == "track":
+        assert cli.run("detect", d).returncode == 0
+    fault, ready, go = cli.pause(name)
+    p = cli.start(command, d, fault=fault)
+    cli.wait_for(ready, p)
+    os.kill(p.pid, signal.SIGTERM)
+    p.wait()
+    assert p.returncode == 143 and one_line(p) == f"tracksynth {command}: terminated (SIGTERM)", p
+    assert not (d / name).exists() and not [q for q in d.iterdir() if q.name.startswith(f".{name}")]
+
+
+@pytest.mark.parametrize("command, name", [("detect", "detections.csv"), ("track", "tracks.csv")])
 def test_kill_9_of_detect_and_track_half_way_through_a_write(cli, copy_set, command, name):
-    """Killed with half the file written: no such file under its name, and the next run neither
-    refuses (no stale lock) nor leaves the half file."""
+    """Killed with the file written under its temporary name, not yet renamed: no such file under
+    its name, and the next run neither refuses (no stale lock) nor leaves the temporary file."""
     d = copy_set()
     if command == "track":
         assert cli.run("detect", d).returncode == 0

@@ -1,10 +1,11 @@
 """Fault injection for the fault suite's subprocesses: on their PYTHONPATH only, read at start-up.
 
-``TRACKSYNTH_FAULT="pause|NAME|READY|GO"`` makes the process, when it is about to write a file
-called NAME through ``write_bytes_atomic`` (every file tracksynth writes), first write half of it
-under the temporary name, then create the file READY and wait until the file GO exists (at most
-120 s) before writing NAME for real. The suite uses it to kill, race or fill a command at a known
-point instead of at a lucky one.
+``TRACKSYNTH_FAULT="pause|NAME|READY|GO"`` makes the process, when a file called NAME is about
+to be renamed into place (``os.replace`` or ``os.link`` onto it: how ``write_bytes_atomic`` puts
+every file tracksynth writes in place), create the file READY and wait until the file GO exists
+(at most 120 s). The file is then whole under its temporary name, and tracksynth's own code is on
+the stack: a kill, a signal, a race or a second writer lands at a known point, and what is
+cleaned up is what tracksynth cleans up.
 
 ``TRACKSYNTH_FAULT="pause-frame|N|READY|GO"`` makes a render process (a worker, or the render
 itself with one worker) write its pid into READY when it starts frame N, then wait for GO.
@@ -20,8 +21,6 @@ if _spec:
     import errno
     import time
     from pathlib import Path
-
-    import tracksynth.render.output as _output
 
     _kind, _name, *_files = _spec.split("|")
 
@@ -45,43 +44,53 @@ if _spec:
         _paused_pair.__qualname__ = _paused_pair.__name__ = "_render_pair"  # pickled by name
         _paused_pair.__module__ = _run.__name__
         _run._render_pair = _paused_pair
-    _real = _output.write_bytes_atomic
 
-    def _faulty(path, data, **kw):
-        path = Path(path)
-        if path.name == _name:
-            if _kind == "pause":
-                ready, go = map(Path, _files)
-                path.with_name(f".{path.name}.tmp{os.getpid()}").write_bytes(data[: len(data) // 2])
-                ready.touch()
-                _wait_for(go)
-            elif _kind == "enospc":
-                real_open = open
+    if _kind == "pause":
+        ready, go = map(Path, _files)
 
-                class _Full:
-                    def __init__(self, f):
-                        self.f = f
+        def _pausing(real):
+            def call(src, dst, *a, **kw):
+                if Path(dst).name == _name and not ready.exists():
+                    ready.touch()
+                    _wait_for(go)
+                return real(src, dst, *a, **kw)
 
-                    def __enter__(self):
-                        return self
+            return call
 
-                    def __exit__(self, *exc):
-                        self.f.close()
+        os.replace = _pausing(os.replace)
+        os.link = _pausing(os.link)
 
-                    def write(self, b):
-                        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    if _kind == "enospc":
+        import tracksynth.render.output as _output
 
-                    def __getattr__(self, k):
-                        return getattr(self.f, k)
+        _real = _output.write_bytes_atomic
 
-                import builtins
+        def _faulty(path, data, **kw):
+            path = Path(path)
+            if path.name != _name:
+                return _real(path, data, **kw)
+            import builtins
 
-                builtins.open = lambda *a, **k: _Full(real_open(*a, **k)) if str(a[0]).endswith(
-                    f".{_name}.tmp{os.getpid()}") else real_open(*a, **k)
-                try:
-                    return _real(path, data, **kw)
-                finally:
-                    builtins.open = real_open
-        return _real(path, data, **kw)
+            real_open = builtins.open
+            tmp = f".{_name}.tmp{os.getpid()}"
 
-    _output.write_bytes_atomic = _faulty
+            class _Full:
+                def __init__(self, f):
+                    self.f = f
+
+                def __enter__(self):
+                    return self
+
+                def __exit__(self, *exc):
+                    self.f.close()
+
+                def write(self, b):
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+            builtins.open = lambda *a, **k: _Full(real_open(*a, **k)) if str(a[0]).endswith(tmp) else real_open(*a, **k)
+            try:
+                return _real(path, data, **kw)
+            finally:
+                builtins.open = real_open
+
+        _output.write_bytes_atomic = _faulty
