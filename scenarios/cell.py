@@ -69,7 +69,8 @@ def run_cell(task: dict) -> dict:
         ``scenario`` (plain dict of a resolved Scenario, its ``frames`` and ``seed`` set),
         ``detect`` (DetectorParams fields), ``track`` (TrackerSettings fields; ``calibration_error``
         if the tracker's calibration differs from the truth), ``truth``, ``init_from_truth``,
-        ``gate_px`` (centroid matching), ``backend``.
+        ``gate_px`` (centroid matching), ``backend``, and ``save_images_to``: a folder to write
+        the cell's image set into (not part of the cell's identity).
 
     Returns
     -------
@@ -101,28 +102,42 @@ def run_cell(task: dict) -> dict:
         tracker = Tracker(rig, sc.tools, settings)
     cams = sc.rig.cameras()
     r = renderer(task.get("backend"))
-    t_render = t_detect = t_track = 0.0
     frames, results, truth_rows, dets, pairs = [], [], [], [], []
     n_blobs = 0
-    for f in range(sc.frames):
-        t0 = time.perf_counter()
-        sf = render_stereo_frame(r, sc, f)
-        t1 = time.perf_counter()
-        b = [detect_blobs(sf.images[c], params, camera=cams[c]) for c in (0, 1)]
-        t2 = time.perf_counter()
-        if f == 0 and task.get("init_from_truth", True):
-            tracker.reset(sf.true_poses(0))
-        results.append(tracker.track(b[0], b[1]))
-        t3 = time.perf_counter()
-        t_render += t1 - t0
-        t_detect += t2 - t1
-        t_track += t3 - t2
-        for c in (0, 1):
-            truth_rows.append((c, f, sf.cameras[c].markers))
-            dets.append(b[c].uv)
-            n_blobs += len(b[c])
-        frames.append(sf)
-        pairs.append(b)
+    clock = {"render": 0.0, "detect": 0.0, "track": 0.0}
+
+    def rendered():
+        """Frames as they are rendered, detected and tracked; only their truth is kept."""
+        nonlocal n_blobs
+        for f in range(sc.frames):
+            t0 = time.perf_counter()
+            sf = render_stereo_frame(r, sc, f)
+            t1 = time.perf_counter()
+            b = [detect_blobs(sf.images[c], params, camera=cams[c]) for c in (0, 1)]
+            t2 = time.perf_counter()
+            if f == 0 and task.get("init_from_truth", True):
+                tracker.reset(sf.true_poses(0))
+            results.append(tracker.track(b[0], b[1]))
+            clock["render"] += t1 - t0
+            clock["detect"] += t2 - t1
+            clock["track"] += time.perf_counter() - t2
+            for c in (0, 1):
+                truth_rows.append((c, f, sf.cameras[c].markers))
+                dets.append(b[c].uv)
+                n_blobs += len(b[c])
+            frames.append(sf.without_images())  # 2 x 1.3 MB a frame otherwise, for N = 200 frames
+            pairs.append(b)
+            yield sf
+
+    save = task.get("save_images_to")
+    if save:
+        from tracksynth.render.stream import write_image_set
+
+        write_image_set(rendered(), sc, save, overwrite=True)  # the cell's own folder, made by a cell
+    else:
+        for _ in rendered():
+            pass
+    t_render, t_detect, t_track = clock["render"], clock["detect"], clock["track"]
     truth = task.get("truth", "camera1")
     reference = settings.reference
     ev = evaluate(frames, results, scenario=sc, truth=truth, reference=reference)

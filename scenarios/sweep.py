@@ -616,6 +616,12 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
         completed: list = []
         bar = _progress(len(tasks), reused, progress)
         try:
+            def payload(t: Task) -> dict:
+                """What a worker gets: the task, and where to save the images when asked."""
+                if not (spec.save_images and folder):
+                    return t.task
+                return {**t.task, "save_images_to": str(folder.out / "images" / f"cell-{t.cell:06d}-{t.repeat:03d}")}
+
             def finish(t: Task, result: dict):
                 entry = {"cell": t.cell, "repeat": t.repeat, "key": t.key, "values": _plain_json(t.values),
                          "result": result}
@@ -630,11 +636,11 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
 
                 try:
                     for t in todo:
-                        finish(t, _task_entry(t.task))
+                        finish(t, _task_entry(payload(t)))
                 finally:
                     close_renderer()
             elif todo:
-                dashboard = _run_dask(todo, finish, scheduler, n_workers, retries, bar)
+                dashboard = _run_dask(todo, finish, scheduler, n_workers, retries, bar, payload)
         finally:
             bar.close()
         table = _results_frame(spec, {t.key: done[t.key] for t in tasks})
@@ -656,7 +662,7 @@ def _workers(workers: int | None, n_tasks: int) -> int:
     return max(1, min(workers or cores, max(n_tasks, 1)))
 
 
-def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, bar) -> str | None:
+def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, bar, payload) -> str | None:
     """Submit every task as a Dask future and finish them as they complete; returns the
     dashboard address when there is one."""
     import logging
@@ -695,7 +701,7 @@ def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, 
                 bar.note(f"dashboard: {link}")
             by_future = {}
             for t in todo:
-                fut = client.submit(_task_entry, t.task, key=f"cell-{t.cell}-{t.repeat}-{t.key}", pure=False,
+                fut = client.submit(_task_entry, payload(t), key=f"cell-{t.cell}-{t.repeat}-{t.key}", pure=False,
                                     retries=retries)
                 by_future[fut] = t
             for fut in as_completed(list(by_future)):

@@ -293,3 +293,16 @@ def test_progress_in_a_log_is_lines_without_carriage_returns(tmp_path):
     assert "\r" not in r.stderr and "\r" not in r.stdout
     lines = [line for line in r.stderr.splitlines() if line.startswith("sweep: ")]
     assert lines and all("/4 cells" in line and "left" in line for line in lines), r.stderr
+
+
+@pytest.mark.gl
+def test_save_images_keeps_each_cells_image_set_and_the_same_numbers(reference, tmp_path):
+    spec = dict(SMALL, repeats=1, save_images=True, axes=SMALL["axes"][:1])
+    r = run_sweep(spec, tmp_path / "imgs", scheduler="none", progress=False)
+    import tracksynth as ts
+
+    for cell in (0, 1):
+        iset = ts.read_image_set(tmp_path / "imgs" / "images" / f"cell-{cell:06d}-000")
+        assert iset.frames == [0, 1, 2] and iset.scenario.timing.camera2.trigger_offset_s == [0.0, 0.004][cell]
+    plain = run(dict(spec, save_images=False), out=tmp_path / "plain", scheduler="none", progress=False)
+    pd.testing.assert_frame_equal(measured(r.table), measured(plain), check_exact=True)
