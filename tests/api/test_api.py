@@ -135,3 +135,33 @@ def test_a_base_only_file_renders_its_base_byte_for_byte(tmp_path):
     for rel in files:
         a, b = (tmp_path / "x" / rel).read_bytes(), (tmp_path / "y" / rel).read_bytes()
         assert hashlib.sha256(a).digest() == hashlib.sha256(b).digest(), rel
+
+
+@pytest.mark.gl
+def test_a_long_render_logged_to_a_file_shows_progress_lines_and_no_carriage_return(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("tracksynth")
+    env = dict(os.environ, TRACKSYNTH_PROGRESS_EVERY_S="0")  # a line per frame instead of every 5 s
+    with open(tmp_path / "log.txt", "w") as log:
+        r = subprocess.run([str(exe), "render", "default", "--out", str(tmp_path / "x"), "--frames", "6"],
+                           stdout=log, stderr=subprocess.STDOUT, env=env, timeout=120)
+    text = (tmp_path / "log.txt").read_text()
+    assert r.returncode == 0, text
+    assert "\r" not in text
+    lines = [line for line in text.splitlines() if line.startswith("render: ")]
+    assert len(lines) >= 3 and all("/6 frames" in line and "frames/s" in line and "left" in line for line in lines)
+
+
+def test_version_flag_names_the_package_version(capsys):
+    from importlib.metadata import version
+
+    from tracksynth.scenarios.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"tracksynth {version('tracksynth')}" == f"tracksynth {ts.__version__}"
