@@ -147,6 +147,9 @@ def load_spec(source, *, quick: bool = False) -> SweepSpec:
     or out of range, an empty axis or zip axes of different lengths end in one SweepError naming
     the axis and the field.
     """
+    if quick and not (isinstance(source, str) and not Path(source).is_file() and "/" not in source):
+        raise SweepError("--quick is for the built-in experiments (tracksynth list); a spec of your own says "
+                         "its own cells")
     if isinstance(source, SweepSpec):
         spec = source
     elif isinstance(source, dict):

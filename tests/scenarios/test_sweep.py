@@ -107,6 +107,14 @@ def test_bad_specs_are_refused_in_one_line_before_any_cell_runs(spec, words, tmp
     assert not (tmp_path / "out").exists()  # refused before anything was written
 
 
+def test_quick_is_refused_for_a_spec_of_ones_own_and_an_unknown_name_lists_the_experiments(tmp_path):
+    p = write_spec(tmp_path / "s.toml", SMALL)
+    with pytest.raises(SweepError, match="--quick is for the built-in experiments"):
+        load_spec(str(p), quick=True)
+    with pytest.raises(SweepError, match="not a built-in experiment .*offset-speed"):
+        load_spec("no-such-experiment")
+
+
 def test_a_spec_file_and_its_errors_name_the_file(tmp_path):
     p = write_spec(tmp_path / "s.toml", {"axes": [{"field": "timing.camera2.exposure_s", "values": [2.0]}]})
     r = subprocess.run([str(TRACKSYNTH), "sweep", str(p), "--out", str(tmp_path / "o"), "--scheduler", "none"],
