@@ -336,7 +336,12 @@ def _register_chunk(src, tgt, M, homogeneous, max_iter, tol):
     n = src.shape[1]
     status = np.zeros(b, dtype=np.int8)
 
-    finite = np.isfinite(src).all(axis=(1, 2)) & np.isfinite(tgt).all(axis=(1, 2))
+    # The points as (N, 3, 1|b) arrays ("structure of arrays", batch last), like the moments
+    # below: sums over the N points and the 3 coordinates are then element-wise over the batch,
+    # where reductions over the short trailing axes of (b, N, 3) run per-element loops.
+    src_T = np.ascontiguousarray(np.moveaxis(src, 0, -1))
+    tgt_T = np.ascontiguousarray(np.moveaxis(tgt, 0, -1))
+    finite = np.isfinite(src_T).all(axis=(0, 1)) & np.isfinite(tgt_T).all(axis=(0, 1))
     if M is not None:
         finite = finite & np.isfinite(M).all(axis=(1, 2, 3))
     finite = np.broadcast_to(finite, (b,))
@@ -351,36 +356,45 @@ def _register_chunk(src, tgt, M, homogeneous, max_iter, tol):
         if M is not None:
             M = np.where(keep[..., None], M, np.eye(3))
         status[~finite] = RegistrationStatus.NON_FINITE
+        src_T = np.ascontiguousarray(np.moveaxis(src, 0, -1))
+        tgt_T = np.ascontiguousarray(np.moveaxis(tgt, 0, -1))
 
-    xbar = src.mean(axis=1)
-    ybar = tgt.mean(axis=1)
-    xs = src - xbar[:, None]
-    ys = tgt - ybar[:, None]
+    xbar_T = src_T.mean(axis=0)  # (3, 1|b)
+    ybar_T = tgt_T.mean(axis=0)
+    xs_T = src_T - xbar_T
+    ys_T = tgt_T - ybar_T
     # Work in units of the source's RMS spread so that tolerances are scale-free.
-    L = np.sqrt(np.mean(np.sum(xs * xs, axis=-1), axis=-1))
+    L = np.sqrt((xs_T * xs_T).sum(axis=(0, 1)) / n)
     coincident = np.broadcast_to(~(L > 0), (b,))
     L = np.where(L > 0, L, 1.0)
-    xs = xs / L[:, None, None]
-    ys = ys / L[:, None, None]
+    xs_T = xs_T / L
+    ys_T = ys_T / L
+    xbar, ybar = xbar_T.T, ybar_T.T  # (1|b, 3)
+    xs, ys = np.moveaxis(xs_T, -1, 0), np.moveaxis(ys_T, -1, 0)  # (1|b, N, 3) views, for the weighted path
 
-    # Moments, as (3, 3, b) arrays ("structure of arrays": matrix indices first, batch last).
-    S = np.broadcast_to(_soa(np.matmul(np.swapaxes(xs, 1, 2), ys)), (3, 3, b))  # sum_i x_i y_i^T
-    Pxx = _soa(np.matmul(np.swapaxes(xs, 1, 2), xs))  # (3, 3, 1|b)
-    lam0 = np.broadcast_to(np.sum(np.linalg.norm(xs, axis=-1) * np.linalg.norm(ys, axis=-1), axis=-1), (b,))
+    # Moments, as (3, 3, b) arrays (matrix indices first, batch last).
+    S = np.broadcast_to((xs_T[:, :, None] * ys_T[:, None, :]).sum(axis=0), (3, 3, b))  # sum_i x_i y_i^T
+    Pxx = (xs_T[:, :, None] * xs_T[:, None, :]).sum(axis=0)  # (3, 3, 1|b)
+    yy = (ys_T * ys_T).sum(axis=(0, 1))  # sum_i |y_i|^2, (1|b)
+    lam0 = np.broadcast_to((np.sqrt((xs_T * xs_T).sum(axis=1)) * np.sqrt((ys_T * ys_T).sum(axis=1))).sum(axis=0),
+                           (b,))
 
     R = _horn(S, lam0)
-    degenerate = coincident | ~_positive_definite(_rotation_hessian(_sym(_mm(R, S))))
-
     tau = np.zeros((3, b))
     if M is None:
-        R, converged = _newton_unweighted(R, S, max_iter, tol, skip=degenerate | ~finite)
-    elif homogeneous:
-        Mh = _soa(M[:, 0])
-        degenerate |= ~_positive_definite(Mh) | ~_positive_definite(_hgn(Mh, _mm(_mm(R, Pxx), _T(R))))
-        R, converged = _newton_homogeneous(R, Pxx, S, Mh, max_iter, tol, skip=degenerate | ~finite)
+        # Degenerate where the Hessian of -tr(R S) at Horn's rotation is not positive definite:
+        # the first Newton step evaluates exactly that (and takes no step there).
+        R, converged, newton0 = _newton_unweighted(R, S, max_iter, tol, skip=coincident | ~finite)
+        degenerate = coincident | ~newton0
     else:
-        R, tau, converged, degen_w = _newton_general(R, xs, ys, M, max_iter, tol, skip=degenerate | ~finite)
-        degenerate |= degen_w
+        degenerate = coincident | ~_positive_definite(_rotation_hessian(_sym(_mm(R, S))))
+        if homogeneous:
+            Mh = _soa(M[:, 0])
+            degenerate |= ~_positive_definite(Mh) | ~_positive_definite(_hgn(Mh, _mm(_mm(R, Pxx), _T(R))))
+            R, converged, _ = _newton_homogeneous(R, Pxx, S, Mh, max_iter, tol, skip=degenerate | ~finite)
+        else:
+            R, tau, converged, degen_w = _newton_general(R, xs, ys, M, max_iter, tol, skip=degenerate | ~finite)
+            degenerate |= degen_w
 
     R_aos = np.ascontiguousarray(np.moveaxis(R, (0, 1), (1, 2)))
     t = ybar + L[:, None] * tau.T - np.einsum("bij,bj->bi", R_aos, np.broadcast_to(xbar, (b, 3)))
@@ -391,7 +405,7 @@ def _register_chunk(src, tgt, M, homogeneous, max_iter, tol):
         # moments: tr Pxx + sum |y|^2 - 2 tr(R S), O(1) terms in units of the spread. Where the
         # fit is so close that this difference loses digits (FRE below 1e-3 of the spread), the
         # residuals are summed directly instead.
-        ss = _tr(Pxx) + np.sum(ys * ys, axis=(1, 2)) - 2.0 * _tr(_mm(R, S))
+        ss = _tr(Pxx) + yy - 2.0 * _tr(_mm(R, S))
         fre_ = L * np.sqrt(np.maximum(ss, 0.0) / n)
         close = ss < 1e-6 * n
         if close.any():
@@ -627,18 +641,22 @@ def _newton_homogeneous(R, Pxx, S, M, max_iter, tol, skip):
 
 def _iterate(R, increment, max_iter, tol, skip):
     """Left-multiply R by the rotations ``increment(R, converged)`` returns (rotation vectors and
-    whether each was a Newton step) until every element has converged."""
+    whether each was a Newton step) until every element has converged. Returns R, where it
+    converged, and where the first step was a Newton one (the Hessian positive definite)."""
     converged = skip.copy()
     prev = np.full(R.shape[-1], np.nan)
+    first = None
     for _ in range(max_iter):
         w, newton = increment(R, converged)
+        if first is None:
+            first = newton
         R = _mm(_rodrigues(w), R)
         step = np.sqrt(np.sum(w * w, axis=0))
         converged |= _converged(step, prev, newton, tol)
         prev = step
         if converged.all():
             break
-    return R, converged
+    return R, converged, first
 
 
 def _skew(v):

@@ -244,9 +244,9 @@ def test_newton_polish_converges_from_a_rotation_far_from_the_optimum():
     R_opt = np.stack([_umeyama(x, yb)[0] for yb in y])
     R0 = np.moveaxis(Rotation.from_rotvec([0.3, 0.0, 0.0]).as_matrix() @ R_opt, 0, -1)
     skip = np.zeros(3, bool)
-    R1, ok1 = reg_mod._newton_unweighted(R0, S, 50, 1e-12, skip)
+    R1, ok1, _ = reg_mod._newton_unweighted(R0, S, 50, 1e-12, skip)
     Pxx = (x.T @ x)[:, :, None]
-    R2, ok2 = reg_mod._newton_homogeneous(R0, Pxx, S, np.eye(3)[:, :, None], 50, 1e-12, skip)
+    R2, ok2, _ = reg_mod._newton_homogeneous(R0, Pxx, S, np.eye(3)[:, :, None], 50, 1e-12, skip)
     assert ok1.all() and ok2.all()
     np.testing.assert_allclose(np.moveaxis(R1, -1, 0), R_opt, atol=1e-12)
     np.testing.assert_allclose(np.moveaxis(R2, -1, 0), R_opt, atol=1e-12)
