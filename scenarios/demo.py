@@ -110,16 +110,11 @@ def _plots(out: Path, times, meas, d_tip, cov_tip, found, tool: str) -> list[str
 
 
 def _scenario(args):
-    from tracksynth.scene import ScenarioError, load_scenario
+    from tracksynth.scene import ScenarioError
 
-    changes = {}
-    if args.frames is not None:
-        changes["frames"] = args.frames
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.no_noise:
-        changes["noise"] = False
-    sc = load_scenario(args.scenario_source, **changes)
+    from .render_cmd import scenario_with_options
+
+    sc = scenario_with_options(args.scenario_source, args.frames, args.seed, args.no_noise)
     if sc.frames < 2:
         raise ScenarioError(f"--frames must be >= 2, got {sc.frames}")
     if not sc.tools:

@@ -8,15 +8,19 @@ from tracksynth.scene import Scenario, load_scenario
 def scenario_from_args(args) -> Scenario:
     """The scenario a command names: a built-in name or a TOML file (default: ``default``),
     with ``--frames``, ``--seed`` and ``--no-noise`` laid over it."""
-    scenario = load_scenario(args.scenario or "default")
+    return scenario_with_options(args.scenario or "default", args.frames, args.seed, args.no_noise)
+
+
+def scenario_with_options(source, frames=None, seed=None, no_noise=False) -> Scenario:
+    """``load_scenario(source)`` with the command-line options that most commands share."""
     changes = {}
-    if args.frames is not None:
-        changes["frames"] = args.frames
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.no_noise:
+    if frames is not None:
+        changes["frames"] = frames
+    if seed is not None:
+        changes["seed"] = seed
+    if no_noise:
         changes["noise"] = False
-    return scenario.replace(**changes) if changes else scenario
+    return load_scenario(source, **changes)
 
 
 def render_command(args) -> str:

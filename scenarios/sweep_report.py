@@ -11,6 +11,16 @@ import numpy as np
 STYLE = "tableau-colorblind10"
 
 
+def png_bytes(fig, dpi: int = 110, **kwargs) -> bytes:
+    """A matplotlib figure as PNG bytes (for an atomic write); the figure is closed."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, **kwargs)
+    plt.close(fig)
+    return buf.getvalue()
+
+
 def axis_scalar(values) -> tuple[np.ndarray, str]:
     """Numbers to plot an axis against: scalars as they are, vectors by their length."""
     out, how = [], ""
@@ -103,10 +113,7 @@ def write_report(result, out, write) -> list[str]:
         lines += ["Fixed in every cell: " + ", ".join(f"`{k} = {_fmt(v)}`" for k, v in spec.fixed.items()), ""]
 
     def save(fig, name):
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
-        write(out / name, buf.getvalue())
+        write(out / name, png_bytes(fig))
         files.append(name)
 
     if len(ct):

@@ -70,14 +70,12 @@ def fit(table):
 
 
 def analyse(result, out, write):
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tracksynth.scenarios.sweep_report import STYLE
+    from tracksynth.scenarios.sweep_report import STYLE, png_bytes
 
     t = result.table
     k, n, x, y, yf = fit(t)
@@ -103,10 +101,8 @@ def analyse(result, out, write):
         ax[1].set_title("what the linear law leaves")
         ax[1].legend(fontsize=8, loc="upper left")
         fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
-    write(out / "offset_speed_fit.png", buf.getvalue())
+        png = png_bytes(fig, dpi=110)
+    write(out / "offset_speed_fit.png", png)
     text = f"""## offset-speed: the linear law
 
 The timing part of the tip error is first order in the movement between the two exposures,

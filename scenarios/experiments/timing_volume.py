@@ -118,12 +118,12 @@ def agreement(m: dict) -> float:
 
 
 def analyse(result, out, write):
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from tracksynth.scenarios.sweep_report import png_bytes
 
     m = maps(result)
     rel = agreement(m)
@@ -150,11 +150,9 @@ def analyse(result, out, write):
         axs[0].set_ylabel(ylabel)
         fig.colorbar(sc, ax=axs, label="|error| / delta")
         fig.suptitle(f"Fig. {key} from pixels: error magnification, delta = {DELTA_MM:g} mm along x")
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-        plt.close(fig)
+        png = png_bytes(fig, dpi=100, bbox_inches="tight")
         name = f"timing_volume_fig{key}.png"
-        write(out / name, buf.getvalue())
+        write(out / name, png)
         files.append(name)
         d_meas = m["measured"][sel] - m["pinhole"][sel]
         parts.append(

@@ -121,14 +121,12 @@ def per_station(result) -> list[dict]:
 
 
 def analyse(result, out, write):
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tracksynth.scenarios.sweep_report import STYLE
+    from tracksynth.scenarios.sweep_report import STYLE, png_bytes
 
     rows = per_station(result)
     e = np.concatenate([r["errors"] for r in rows])
@@ -155,10 +153,8 @@ def analyse(result, out, write):
         ax[2].set_title("all stations and frames", fontsize=10)
         ax[2].legend(fontsize=7, loc="upper right")
         fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=100)
-        plt.close(fig)
-    write(out / "volume_accuracy.png", buf.getvalue())
+        png = png_bytes(fig, dpi=100)
+    write(out / "volume_accuracy.png", png)
     lines = ["## volume-accuracy: trueness and precision over the measurement volume", "",
              f"{len(rows)} stations from {min(r['z_mm'] for r in rows):.0f} to {max(r['z_mm'] for r in rows):.0f} mm "
              f"deep, {e.shape[0]} single-marker measurements: **3D RMS {rms:.3f} mm** (95th percentile "
