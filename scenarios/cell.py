@@ -93,10 +93,13 @@ def run_cell(task: dict) -> dict:
     cal_err = track.pop("calibration_error", None)
     settings = TrackerSettings(**track)
     rig = sc.rig
+    cal = None
     if cal_err:
-        from tracksynth.triangulate.calibration_error import perturb_rig
+        from tracksynth.triangulate.calibration_error import perturb_rig, resolve_calibration_error
 
-        rig = perturb_rig(rig, **cal_err)
+        # given errors, plus a draw from a stated uncertainty: its own stream of this (cell, repeat)
+        cal = resolve_calibration_error(cal_err, np.random.default_rng(np.random.SeedSequence(sc.seed, spawn_key=(7,))))
+        rig = perturb_rig(rig, cal)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # symmetric tools: continuity decides, as documented
         tracker = Tracker(rig, sc.tools, settings)
@@ -151,7 +154,7 @@ def run_cell(task: dict) -> dict:
         evr = [row for row in ev.rows if row[1] == name]
         found = np.array([bool(row[col["found"]]) for row in evr])
         e = np.array([[row[col["tip_ex_mm"]], row[col["tip_ey_mm"]], row[col["tip_ez_mm"]]] for row in evr])
-        d_tip, cov_tip = predict_tool(sc, ti, times, truth, resid.cov)
+        d_tip, cov_tip = predict_tool(sc, ti, times, truth, resid.cov, calibration_error=cal)
         s = _stats(e[found])
         fv = found & np.all(np.isfinite(d_tip), axis=1)
         pred_t = np.sum(d_tip[fv] ** 2, axis=1)

@@ -5,6 +5,11 @@ are fed with: what the demo and every sweep cell hold their measurements against
   is then, and the pixel shift goes through the triangulation Jacobian and the registration
   (:func:`tracksynth.triangulate.predict.point_timing_error`). The truth instant may be another
   one than camera 1's: the tool's movement from camera 1's instant to it is added.
+- Rolling shutter: with ``readout_s`` > 0 each camera sees each marker at its own row's instant
+  (:func:`tracksynth.triangulate.predict.tool_capture_error`, the same model with the rows'
+  delays added).
+- Calibration error: the tracker triangulates with a calibration other than the truth
+  (:func:`tracksynth.triangulate.calibration_error.tool_calibration_error`), added to the timing part.
 - Noise: the centroid scatter measured against the true projections (per camera, all markers
   pooled), propagated to a tip covariance (:func:`tracksynth.triangulate.predict.tip_covariance`).
 
@@ -81,7 +86,8 @@ def truth_time(t1: float, t2: float, truth: str) -> float:
     return t1 if truth == "camera1" else t2 if truth == "camera2" else 0.5 * (t1 + t2)
 
 
-def predict_tool(scenario, tool_instance, times, truth: str, cov_uv, noise: bool | None = None):
+def predict_tool(scenario, tool_instance, times, truth: str, cov_uv, noise: bool | None = None,
+                 calibration_error=None):
     """Per frame: predicted tip error vector of the timing model against the truth instant, and
     the predicted tip covariance of the noise.
 
@@ -96,14 +102,18 @@ def predict_tool(scenario, tool_instance, times, truth: str, cov_uv, noise: bool
         Centroid covariance of camera 1 and camera 2, px^2.
     noise : bool, optional
         Whether to add the noise part (default: ``scenario.noise``).
+    calibration_error : CalibrationError, optional
+        The tracker's calibration minus the truth; its first-order tip error is added per frame.
 
     Returns
     -------
     d_tip : (F, 3) mm, cov_tip : (F, 3, 3) mm^2
     """
-    from tracksynth.triangulate.predict import point_timing_error, tip_covariance, tool_error_from_points
+    from tracksynth.triangulate.predict import (point_timing_error, tip_covariance, tool_capture_error,
+                                                tool_error_from_points)
 
     rig, tool, motion = scenario.rig, tool_instance.tool, tool_instance.motion
+    readout = (scenario.timing.camera1.readout_s, scenario.timing.camera2.readout_s)
     times = np.asarray(times, float).reshape(-1, 2)
     noise = scenario.noise if noise is None else noise
     R1, p1 = motion.poses(times[:, 0])
@@ -112,14 +122,25 @@ def predict_tool(scenario, tool_instance, times, truth: str, cov_uv, noise: bool
     use_cov = noise and all(np.all(np.isfinite(c)) for c in cov_uv)
     d_tip, cov_tip = [], []
     for k in range(len(times)):
-        X1, X2 = tool.markers @ R1[k].T + p1[k], tool.markers @ R2[k].T + p2[k]
-        with np.errstate(invalid="ignore"):
-            d_pts = point_timing_error(rig, X1, X2)
-        if np.all(np.isfinite(d_pts)):
-            _, _, dt = tool_error_from_points(tool, R1[k], p1[k], d_pts)
+        if any(readout):
+            # rows read out one after another: each marker seen at its row's instant, against the truth
+            t_ref = truth_time(*times[k], truth)
+            with np.errstate(invalid="ignore"):
+                d = tool_capture_error(rig, tool, motion, t_ref, delay_s=tuple(times[k] - t_ref), readout_s=readout)[2]
         else:
-            dt = np.full(3, np.nan)
-        d_tip.append(dt + (R1[k] @ tool.tip + p1[k]) - (Rt[k] @ tool.tip + pt[k]))
+            X1, X2 = tool.markers @ R1[k].T + p1[k], tool.markers @ R2[k].T + p2[k]
+            with np.errstate(invalid="ignore"):
+                d_pts = point_timing_error(rig, X1, X2)
+            if np.all(np.isfinite(d_pts)):
+                _, _, dt = tool_error_from_points(tool, R1[k], p1[k], d_pts)
+            else:
+                dt = np.full(3, np.nan)
+            d = dt + (R1[k] @ tool.tip + p1[k]) - (Rt[k] @ tool.tip + pt[k])
+        if calibration_error is not None:
+            from tracksynth.triangulate.calibration_error import tool_calibration_error
+
+            d = d + tool_calibration_error(rig, tool, R1[k], p1[k], calibration_error)[2]
+        d_tip.append(d)
         if use_cov:
             with np.errstate(invalid="ignore"):
                 cov_tip.append(tip_covariance(rig, tool, R1[k], p1[k], cov_uv[0], cov_uv[1]))

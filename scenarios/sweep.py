@@ -491,14 +491,14 @@ def _check_one(spec: SweepSpec, f: str, v) -> None:
 
 
 def _check_calibration_error(cal: dict) -> None:
+    """Names, shapes and values of ``track.calibration_error.*``, checked before any cell runs
+    (with a throw-away generator when an uncertainty is given)."""
+    from tracksynth.triangulate.calibration_error import CalibrationModelError, resolve_calibration_error
+
     try:
-        from tracksynth.triangulate.calibration_error import CALIBRATION_ERROR_FIELDS
-    except ImportError:
-        raise SweepError("track.calibration_error.* needs tracksynth.triangulate.calibration_error") from None
-    bad = sorted(set(cal) - set(CALIBRATION_ERROR_FIELDS))
-    if bad:
-        raise SweepError(f"track.calibration_error.{bad[0]} is not a calibration error field "
-                         f"({', '.join(CALIBRATION_ERROR_FIELDS)})")
+        resolve_calibration_error(cal, np.random.default_rng(0))
+    except (CalibrationModelError, ValueError, TypeError) as exc:
+        raise SweepError(f"track.calibration_error: {exc}") from None
 
 
 def _describe(cv: dict) -> str:

@@ -314,3 +314,27 @@ def test_save_images_keeps_each_cells_image_set_and_the_same_numbers(reference, 
         assert iset.frames == [0, 1, 2] and iset.scenario.timing.camera2.trigger_offset_s == [0.0, 0.004][cell]
     plain = run(dict(spec, save_images=False), out=tmp_path / "plain", scheduler="none", progress=False)
     pd.testing.assert_frame_equal(measured(r.table), measured(plain), check_exact=True)
+
+
+@pytest.mark.gl
+def test_rolling_shutter_and_calibration_error_axes_are_predicted_within_ten_percent(tmp_path):
+    """Both effects enter the cells' first-order prediction (triangulate.predict.tool_capture_error,
+    calibration_error.tool_calibration_error); noise off, so the prediction is the whole error but
+    for the pixels' biases (a few hundredths of a mm) and second-order terms."""
+    spec = {"name": "rs-cal", "base": "default", "frames": 3, "sampling": "zip",
+            "set": {"noise": False, "timing.camera2.trigger_offset_s": 0.0},
+            "axes": [{"field": "timing.camera1.readout_s", "values": [0.0, 0.010, 0.0]},
+                     {"field": "timing.camera2.readout_s", "values": [0.0, 0.010, 0.0]},
+                     {"field": "track.calibration_error.T_err_mm", "values": [[1.5, 0.0, 0.0], [0.0, 0.0, 0.0],
+                                                                              [0.0, 0.5, 2.0]]}]}
+    t = run(spec, out=tmp_path / "o", scheduler="none", progress=False)
+    assert (t["tip_rms_mm"] > 1.0).all()  # each effect a millimetre or more at the tip
+    np.testing.assert_allclose(t["tip_rms_mm"], t["tip_pred_rms_mm"], rtol=0.10)
+
+
+def test_a_bad_calibration_error_is_refused_before_any_cell(tmp_path):
+    for field, value, words in (("track.calibration_error.T_err_mm", [1.0, 2.0], "T_err_mm"),
+                                ("track.calibration_error.nonsense", 1.0, "nonsense")):
+        with pytest.raises(SweepError, match=words):
+            run({"axes": [{"field": field, "values": [value]}]}, out=tmp_path / "o", scheduler="none")
+        assert not (tmp_path / "o").exists()
