@@ -3,7 +3,9 @@
 
 Seed 000's effect is first order in the movement between the two exposures, ``delta = dt v``, so
 the timing part of the tip error is ``k dt v`` with a gain ``k`` fixed by the geometry (here: the
-default scenario's trajectory through the middle of the volume). With the noise ``n`` independent
+default scenario's trajectory through the middle of the volume, the same 1/6 s of it centred on
+one point for every speed, so that the gain hardly changes along the path: it does change with
+place, which the RMS over a long path would mix into the law). With the noise ``n`` independent
 of it, ``RMS^2 = (k dt v)^2 + n^2``: a straight line in ``(dt v)^2``. The report fits ``k`` and
 ``n`` to the measured RMS and shows what the fit leaves.
 """
@@ -46,10 +48,12 @@ def spec(quick: bool = False):
     from tracksynth.scenarios.sweep import load_spec
 
     offsets, speeds = (QUICK_OFFSETS_S, QUICK_SPEEDS_MM_S) if quick else (OFFSETS_S, SPEEDS_MM_S)
-    frames = 10 if quick else 30
+    # 10 frames (1/6 s) keep the path short, 150 mm at 1 m/s, so that the gain hardly changes along
+    # it; the full run adds repeats, not frames
+    frames = 10
     return load_spec({
         "name": "offset-speed" + ("-quick" if quick else ""), "base": "default", "experiment": "offset-speed",
-        "frames": frames, "repeats": 1 if quick else 2, "seed": 0, "truth": "camera1",
+        "frames": frames, "repeats": 1 if quick else 4, "seed": 0, "truth": "camera1",
         "axes": [{"field": "timing.camera2.trigger_offset_s", "values": list(offsets)},
                  {"field": "tools.tool1.motion", "values": [_motion(v, frames, 60.0) for v in speeds],
                   "label": "speed (mm/s)", "display": list(speeds)}],
