@@ -114,13 +114,26 @@ def score_image_set(root, *, gate_px: float | None = None, detections=None):
     tracksynth.detect.DetectionScore
     """
     from tracksynth.detect import score
-    from tracksynth.render.imageset import ImageSet, read_csv
+    from tracksynth.render.imageset import ImageSet, ImageSetError, read_calibration, read_csv
+    from tracksynth.scene import Scenario
 
     root = Path(root)
     if not (root / "markers.csv").is_file():
         raise Evaluation2DError(f"{root}: no markers.csv, so no true markers to score detections against")
-    iset = ImageSet.open(root)
-    markers = iset.ground_truth("markers")
+    rig = read_calibration(root / "calibration.yaml")  # the one thing besides the tables it needs
+    try:
+        iset = ImageSet.open(root)
+        entries, markers = iset.entries, iset.ground_truth("markers")
+    except ImageSetError:
+        if (root / "frames.csv").is_file():
+            raise  # a broken frames.csv is reported, not ignored
+        iset, entries = None, []  # no images: the tables alone are scored
+        from tracksynth.render.imageset import MARKERS_COLUMNS, OPTIONAL_COLUMNS
+
+        need = tuple(c for c in MARKERS_COLUMNS if c not in OPTIONAL_COLUMNS)
+        markers = read_csv(root / "markers.csv", required=need, numeric=tuple(c for c in need if c != "tool"))
+    scenario = iset.scenario if iset is not None else (
+        Scenario.load(root / "scenario.toml") if (root / "scenario.toml").is_file() else None)
     images = None
     if detections is None:
         path = root / "detections.csv"
@@ -133,9 +146,17 @@ def score_image_set(root, *, gate_px: float | None = None, detections=None):
             st = read_csv(status, required=("frame", "camera", "status"), numeric=("frame", "camera"))
             ok = st["status"] == "ok"
             images = np.column_stack([st["frame"][ok], st["camera"][ok]]).astype(np.int64)
-    timings = {(e.frame, e.camera): (e.t_exposure_start_s, e.exposure_s) for e in iset.entries}
-    blur, strays = _scenario_extras(iset.scenario, markers, timings)
-    result = score(detections, markers, iset.rig, gate_px=gate_px, strays=strays, blur_px=blur, images=images)
+    timings = {(e.frame, e.camera): (e.t_exposure_start_s, e.exposure_s) for e in entries
+               if np.isfinite(e.t_exposure_start_s) and np.isfinite(e.exposure_s)}
+    if scenario is not None:  # images without frames.csv: the scenario says when each was exposed
+        from tracksynth.render.frames import frame_timing
+
+        for f, c in set(zip(np.asarray(markers["frame"]).tolist(), np.asarray(markers["camera"]).tolist())):
+            if (f, c) not in timings:
+                ft = frame_timing(scenario, int(f), int(c))
+                timings[(f, c)] = (ft.t_exposure_start_s, ft.exposure_s)
+    blur, strays = _scenario_extras(scenario, markers, timings)
+    result = score(detections, markers, rig, gate_px=gate_px, strays=strays, blur_px=blur, images=images)
     result.summary["blur"] = "from the scenario's motion" if blur is not None else "unknown: no scenario.toml"
     result.summary["strays_known"] = strays is not None
     return result

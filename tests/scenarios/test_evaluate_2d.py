@@ -205,3 +205,21 @@ def test_a_set_without_its_scenario_is_scored_without_blur_and_strays(moving, tm
     assert a["blur"].startswith("unknown") and "blur_px" not in a["bins"] and a["strays"] == 0
     assert a["matched"] == b["matched"] and a["false_positives"] == b["false_positives"]
     assert a["centroid"] == b["centroid"]
+
+
+def test_the_tables_alone_are_scored_with_the_timing_from_the_scenario(moving, tmp_path, capsys):
+    """No images and no frames.csv: calibration.yaml, markers.csv, detections.csv and the
+    scenario are enough, and the scenario's exposure windows give the same blur lengths."""
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in ("calibration.yaml", "markers.csv", "detections.csv", "scenario.toml"):
+        (bare / name).write_bytes((moving / name).read_bytes())
+    assert main(["evaluate", str(bare), "--2d"]) == 0
+    assert main(["evaluate", str(moving), "--2d", "--overwrite"]) == 0
+    capsys.readouterr()
+    a, b = read_csv(bare / "detections_eval.csv"), read_csv(moving / "detections_eval.csv")
+    np.testing.assert_array_equal(a["matched"], b["matched"])
+    np.testing.assert_allclose(a["blur_px"], b["blur_px"], rtol=1e-12, equal_nan=True)
+    (bare / "calibration.yaml").unlink()
+    assert main(["evaluate", str(bare), "--2d", "--overwrite"]) == 2
+    assert "calibration.yaml" in capsys.readouterr().err
