@@ -134,11 +134,17 @@ def analyse(result, out, write):
     rms = float(np.sqrt(np.mean(n ** 2)))
     with plt.style.context(STYLE):
         fig, ax = plt.subplots(1, 3, figsize=(14, 4.2))
-        x = np.array([r["x_mm"] for r in rows])
-        z = np.array([r["z_mm"] for r in rows])
-        tr = np.array([r["marker_trueness_mm"] for r in rows])
-        pr = np.array([r["marker_precision_mm"] for r in rows])
-        for a, v, title in ((ax[0], tr, "trueness: |mean error| (mm)"), (ax[1], pr, "precision: RMS about the mean (mm)")):
+        # stations at several heights share an (x, depth): shown as their mean over the heights
+        keys = sorted({(round(r["x_mm"]), round(r["z_mm"])) for r in rows})
+        x = np.array([k[0] for k in keys], float)
+        z = np.array([k[1] for k in keys], float)
+        mean_of = lambda name: np.array([np.mean([r[name] for r in rows  # noqa: E731
+                                                  if (round(r["x_mm"]), round(r["z_mm"])) == k]) for k in keys])
+        tr, pr = mean_of("marker_trueness_mm"), mean_of("marker_precision_mm")
+        heights = len({round(r["y_mm"]) for r in rows})
+        over = f", mean over {heights} heights" if heights > 1 else ""
+        for a, v, title in ((ax[0], tr, f"trueness: |mean error| (mm){over}"),
+                            (ax[1], pr, f"precision: RMS about the mean (mm){over}")):
             sc = a.scatter(x, z, c=v, cmap="cividis", s=120, marker="s")
             fig.colorbar(sc, ax=a, label="mm")
             a.set_xlabel("x, rig frame (mm)")
