@@ -145,9 +145,12 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
     an = np.asarray(area_n, dtype=float) / np.pi
     rho_e2 = (pe * pe).sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        # The first step from t^2 = 0 in closed form; then the contraction (factor ~1.5 t^2): a
-        # few steps for markers.
-        t2 = np.broadcast_to(an / np.sqrt(1.0 + rho_e2), np.broadcast_shapes(an.shape, rho_e2.shape))
+        # Start from the expansion for small t^2: the solution is t1 / (1 + k t1) + O(t^6), with
+        # t1 = an / sqrt(1 + rho^2) the solution as t^2 -> 0 and k = (2 + rho^2) / (2 (1 + rho^2));
+        # then the contraction (factor ~1.5 t^2) to convergence: a step or two for markers.
+        t1 = an / np.sqrt(1.0 + rho_e2)
+        t2 = np.broadcast_to(t1 / (1.0 + t1 * (2.0 + rho_e2) / (2.0 * (1.0 + rho_e2))),
+                             np.broadcast_shapes(an.shape, rho_e2.shape))
         done = not (t2 != 0).any()
         for _ in range(iterations - 1):
             if done:
