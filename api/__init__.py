@@ -34,12 +34,6 @@ from __future__ import annotations
 
 import importlib
 
-try:
-    from importlib.metadata import version as _version
-
-    __version__ = _version("tracksynth")
-except Exception:  # not installed (a source tree on sys.path)
-    __version__ = "0+unknown"
 
 # name -> (module, attribute); imported on first use so that `import tracksynth` stays fast
 _LAZY = {
@@ -65,7 +59,19 @@ _SUBMODULES = ("sweep", "scene", "render", "detect", "triangulate", "scenarios")
 __all__ = ["__version__", *_LAZY, "sweep"]
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tracksynth")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "0+unknown"
+
+
 def __getattr__(name: str):
+    if name == "__version__":  # read from the installed metadata when asked (it costs an import)
+        globals()["__version__"] = v = _version()
+        return v
     if name in _LAZY:
         module, attr = _LAZY[name]
         value = getattr(importlib.import_module(module), attr)

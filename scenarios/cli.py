@@ -47,13 +47,21 @@ def _cmd_run(args) -> str:
     return registry.load(args.scenario).run(args)
 
 
+class _Version(argparse.Action):
+    """``--version``: the installed version, looked up only when asked."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        import tracksynth
+
+        print(f"tracksynth {tracksynth.__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tracksynth",
                                 description="Synthetic optical-tracking camera frames, measured end to end from pixels.",
                                 epilog=EPILOG_MAIN, formatter_class=argparse.RawDescriptionHelpFormatter)
-    from tracksynth import __version__
-
-    p.add_argument("--version", action="version", version=f"tracksynth {__version__}")
+    p.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     r = sub.add_parser("render", help="render an image set from a scenario",
