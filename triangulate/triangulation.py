@@ -156,14 +156,14 @@ def reprojection_error(P1, P2, points, uv1, uv2) -> np.ndarray:
         Column 0 for view 1, column 1 for view 2, in the units of ``uv`` (px).
     """
     X = np.asarray(points, dtype=np.float64)
-    Xh = np.concatenate([X, np.ones(X.shape[:-1] + (1,))], axis=-1)
-    out = []
-    for P, uv in ((P1, uv1), (P2, uv2)):
-        x = Xh @ np.asarray(P, dtype=np.float64).T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            proj = x[..., :2] / x[..., 2:3]
-        out.append(np.linalg.norm(proj - np.asarray(uv, dtype=np.float64), axis=-1))
-    return np.stack(out, axis=-1)
+    out = np.empty(X.shape[:-1] + (2,))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k, (P, uv) in enumerate(((P1, uv1), (P2, uv2))):
+            P = np.asarray(P, dtype=np.float64)
+            x = X @ P[:, :3].T + P[:, 3]  # P (X, 1) without the homogeneous copy
+            d = x[..., :2] / x[..., 2:3] - np.asarray(uv, dtype=np.float64)
+            out[..., k] = np.sqrt(np.einsum("...i,...i->...", d, d))
+    return out
 
 
 @dataclass(frozen=True)
