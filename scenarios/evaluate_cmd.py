@@ -66,7 +66,7 @@ def evaluate_command(args) -> str:
     from tracksynth.render.imageset import package_versions
 
     extra = {"scenario": s.scenario.name, "seed": s.scenario.seed} if s.scenario is not None else {}
-    csv_path, json_path = write_evaluation(ev, d, extra={**extra, "versions": package_versions()})
+    csv_path, json_path = write_evaluation(ev, d, overwrite=args.overwrite, extra={**extra, "versions": package_versions()})
     return f"{summary_text(ev)}\nwrote {csv_path} and {json_path}"
 
 

@@ -2,14 +2,13 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tracksynth.scenarios.sweep import run_sweep
 
-TRACKSYNTH = Path(sys.executable).with_name("tracksynth")
+TRACKSYNTH = [sys.executable, "-m", "tracksynth.scenarios.cli"]
 
 
 def quick(name, tmp_path):
@@ -87,7 +86,7 @@ def test_volume_accuracy_reports_trueness_and_precision_per_station(tmp_path):
 
 
 def test_list_shows_the_experiments_and_the_command_runs_one():
-    r = subprocess.run([str(TRACKSYNTH), "list"], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([*TRACKSYNTH, "list"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0
     for name in ("offset-speed", "timing-volume", "fle-ttre", "volume-accuracy"):
         assert name in r.stdout

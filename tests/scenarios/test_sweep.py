@@ -17,7 +17,8 @@ import pytest
 from tracksynth.scenarios.cell import TIMING_COLUMNS
 from tracksynth.scenarios.sweep import SweepError, cell_values, cells, load_spec, run, run_sweep
 
-TRACKSYNTH = Path(sys.executable).with_name("tracksynth")
+#: the command line of this interpreter's tracksynth (the same venv as the test, e.g. ./dev test --oldest)
+TRACKSYNTH = [sys.executable, "-m", "tracksynth.scenarios.cli"]
 
 SMALL = {"name": "small", "base": "default", "frames": 3, "repeats": 2, "seed": 5,
          "axes": [{"field": "timing.camera2.trigger_offset_s", "values": [0.0, 0.004]},
@@ -117,7 +118,7 @@ def test_quick_is_refused_for_a_spec_of_ones_own_and_an_unknown_name_lists_the_e
 
 def test_a_spec_file_and_its_errors_name_the_file(tmp_path):
     p = write_spec(tmp_path / "s.toml", {"axes": [{"field": "timing.camera2.exposure_s", "values": [2.0]}]})
-    r = subprocess.run([str(TRACKSYNTH), "sweep", str(p), "--out", str(tmp_path / "o"), "--scheduler", "none"],
+    r = subprocess.run([*TRACKSYNTH, "sweep", str(p), "--out", str(tmp_path / "o"), "--scheduler", "none"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and str(p) in r.stderr, r.stderr
     assert "timing.camera2.exposure_s" in r.stderr
@@ -143,7 +144,9 @@ def test_the_table_has_the_documented_columns_and_both_files_read_back_equal(ref
         assert c in t.columns, c
     assert len(t) == 4 * 2 and set(t["found"]) == {3}
     out = reference.out
-    pq, csv = pd.read_parquet(out / "results.parquet"), pd.read_csv(out / "results.csv")
+    # the CSV holds every float's shortest round-trip text; pandas before 3 parses it exactly when
+    # asked for float_precision="round_trip"
+    pq, csv = pd.read_parquet(out / "results.parquet"), pd.read_csv(out / "results.csv", float_precision="round_trip")
     pd.testing.assert_frame_equal(pq, t)
     pd.testing.assert_frame_equal(csv, t, check_exact=True)
     # trueness and precision apart: RMS^2 = bias^2 + std^2 exactly, per row
@@ -242,7 +245,7 @@ BIG = dict(SMALL, name="big", repeats=3, axes=SMALL["axes"] + [{"field": "detect
 def test_kill_9_then_resume_gives_the_uninterrupted_table_and_leaves_no_process(tmp_path):
     spec = write_spec(tmp_path / "big.toml", BIG)
     out = tmp_path / "killed"
-    proc = subprocess.Popen([str(TRACKSYNTH), "sweep", str(spec), "--out", str(out), "--workers", "2"],
+    proc = subprocess.Popen([*TRACKSYNTH, "sweep", str(spec), "--out", str(out), "--workers", "2"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
@@ -270,7 +273,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_table_and_leaves_no_process(
 def test_a_killed_worker_has_its_cell_retried_and_nothing_is_lost(tmp_path):
     spec = write_spec(tmp_path / "big.toml", BIG)
     out = tmp_path / "retried"
-    proc = subprocess.Popen([str(TRACKSYNTH), "sweep", str(spec), "--out", str(out), "--workers", "2"],
+    proc = subprocess.Popen([*TRACKSYNTH, "sweep", str(spec), "--out", str(out), "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 120
@@ -295,7 +298,7 @@ def test_a_killed_worker_has_its_cell_retried_and_nothing_is_lost(tmp_path):
 def test_progress_in_a_log_is_lines_without_carriage_returns(tmp_path):
     spec = write_spec(tmp_path / "s.toml", dict(SMALL, repeats=1))
     env = dict(os.environ, TRACKSYNTH_PROGRESS_EVERY_S="0")
-    r = subprocess.run([str(TRACKSYNTH), "sweep", str(spec), "--out", str(tmp_path / "o"), "--scheduler", "none"],
+    r = subprocess.run([*TRACKSYNTH, "sweep", str(spec), "--out", str(tmp_path / "o"), "--scheduler", "none"],
                        capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 0, r.stderr
     assert "\r" not in r.stderr and "\r" not in r.stdout
