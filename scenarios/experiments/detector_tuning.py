@@ -5,6 +5,8 @@ SimpleBlobDetector as the baseline) x segmentation threshold x minimum area x bi
 Conditions, one factor at a time around the main one (tool 1 static at 1.5 m, today's default
 sensor and noise, no PSF): noise-free, high noise (1.5 DN of read noise), a Gaussian PSF of
 0.5 px (the ir-tracker preset's), markers near (1.0 m, ~3.6 px radius) and far (2.2 m, ~1.6 px).
+Every cell is rendered at 16x16 supersampling, so that the renderer's own centroid error stays far
+below the detectors' biases (at the default 4x4 it is 0.004-0.010 px, as large as what is measured).
 Every (setting, condition) is one cell (``zip`` sampling of the enumerated combinations): its
 2-D scores (detection rate, false positives, centroid trueness and precision), its 3-D scores
 (tip trueness and precision: the tool is static, so the mean tip error is the bias and the scatter
@@ -42,9 +44,14 @@ CONDITIONS = {
 QUICK_CONDITIONS = {"main": (1500.0, 0.0, 10.0, True, 4), "PSF 0.5 px": (1500.0, 0.5, 10.0, True, 4)}
 QUICK_SETTINGS = (DEFAULT_SETTING, ("tracksynth", "weighted", 0.25, 3, True), ("tracksynth", "silhouette", 0.25, 3, True),
                   ("tracksynth", "binary", 0.5, 3, False), ("simpleblob", "weighted", 0.25, 3, False))
+#: supersampling of every cell's render (see spec())
+RENDER_SUPERSAMPLING = 16
 #: goal of issue 10, at 1.5 m and the default noise
 GOAL_BIAS_MM = 0.05
 GOAL_PRECISION_RATIO = 1.10
+#: a default detector must keep at least this fraction of today's default's speed (its goal, 500
+#: frames/s, leaves bench_detect's 1695 frames/s a 3x margin; half of it keeps the goal)
+DEFAULT_SPEED_RATIO = 0.5
 SETTING_COLUMNS = ("detect.method", "detect.centroider", "detect.threshold", "detect.min_area_px",
                    "detect.bias_correction")
 
@@ -93,9 +100,11 @@ def spec(quick: bool = False):
         {"field": "noise", "values": [c[3] for _, _, c in rows]},
         {"field": "frames", "values": [c[4] for _, _, c in rows]},
     ]
+    # 16x16 supersampling: the renderer's own centroid error (0.0006-0.0012 px, README) far below
+    # the detectors' biases, which at 4x4 (0.004-0.010 px) it would hide
     return load_spec({"name": "detector-tuning" + ("-quick" if quick else ""), "base": "default",
                       "experiment": "detector-tuning", "repeats": 1, "seed": 0, "truth": "camera1",
-                      "sampling": "zip", "axes": axes})
+                      "sampling": "zip", "set": {"render.supersampling": RENDER_SUPERSAMPLING}, "axes": axes})
 
 
 def condition_of(row) -> str:
@@ -136,18 +145,30 @@ def _plain(v):
     return v
 
 
-def recommend(s) -> tuple | None:
+def recommend(s, min_speed_ratio: float | None = None) -> tuple | None:
     """The recommended setting (see the module docstring), or None if none found the tool in
-    every frame of every condition."""
+    every frame of every condition. With ``min_speed_ratio``, only among the settings at least that
+    fraction of today's default's speed (median over the conditions)."""
     conds = sorted(set(s["condition"]))
     best = {c: s[(s["condition"] == c) & s["found_all"]]["tip_rms_mm"].min() for c in conds}
+    speed = s.groupby("setting", sort=False)["speed"].median()
+    floor = None
+    if min_speed_ratio is not None and DEFAULT_SETTING in speed.index:
+        floor = min_speed_ratio * float(speed[DEFAULT_SETTING])
     scores = {}
     for setting, g in s.groupby("setting", sort=False):
         if len(g) != len(conds) or not g["found_all"].all():
             continue
+        if floor is not None and float(speed[setting]) < floor:
+            continue
         r = [row["tip_rms_mm"] / best[row["condition"]] for _, row in g.iterrows()]
-        scores[setting] = (float(np.exp(np.mean(np.log(r)))), -float(g["speed"].median()))
+        scores[setting] = (float(np.exp(np.mean(np.log(r)))), -float(speed[setting]))
     return min(scores, key=scores.get) if scores else None
+
+
+def _fields(x: tuple) -> str:
+    return (f"`detect.method = \"{x[0]}\"`, `centroider = \"{x[1]}\"`, `threshold = {x[2]}`, "
+            f"`min_area_px = {x[3]}`, `bias_correction = {str(x[4]).lower()}`")
 
 
 def pareto(points: list[tuple]) -> list[int]:
@@ -176,7 +197,9 @@ def analyse(result, out, write):
     rec = recommend(s)
     main = s[s["condition"] == "main"]
     lines = ["## detector-tuning", "",
-             f"{s['setting'].nunique()} detector settings x {len(conds)} conditions, tool 1 static; tip error RMS, "
+             f"{s['setting'].nunique()} detector settings x {len(conds)} conditions, tool 1 static, rendered at "
+             f"{RENDER_SUPERSAMPLING}x{RENDER_SUPERSAMPLING} supersampling (the renderer's own centroid error well "
+             "below the detectors'); tip error RMS, "
              "trueness (`bias`, the length of the mean tip error) and precision (`std`) in mm; speed in images "
              "per second of detection in the cell (median over the conditions). `t` threshold, `a` minimum area "
              "(px), `+bc` sphere-bias correction.", ""]
@@ -263,32 +286,52 @@ def analyse(result, out, write):
                 f"{float(nd['centroid_bias_px'].iloc[0]) if len(nd) else float('nan'):.4f} px RMS, the pixelisation "
                 f"('pixel-locking') of a small spot's moments; the best noise-free setting, {label(lo['setting'])}, "
                 f"leaves {lo['tip_rms_mm']:.4f} mm from {lo['centroid_bias_px']:.4f} px.")
+            k = nf["tip_bias_mm"] / nf["centroid_bias_px"]
+            k = k[np.isfinite(k) & (nf["centroid_bias_px"] > 0)]
+            if len(k):
+                gain = float(np.median(k))
+                lines.append(
+                    f"Over the noise-free cells the tip bias is {gain:.1f} mm per px of per-marker centroid bias "
+                    f"(median; the triangulation and the 85 mm lever of the tip), so {GOAL_BIAS_MM} mm needs the "
+                    f"centroids within about {GOAL_BIAS_MM / gain:.4f} px of the truth, marker by marker.")
         lines.append("")
 
     # recommendation
     lines += ["### Recommendation", ""]
+    fast = recommend(s, DEFAULT_SPEED_RATIO)
+    dflt = s[s["setting"] == DEFAULT_SETTING].set_index("condition")
     if rec is None:
         lines.append("None: no setting found the tool in every frame of every condition.")
     else:
-        g = s[s["setting"] == rec].set_index("condition")
-        dflt = s[s["setting"] == DEFAULT_SETTING].set_index("condition")
-        lines.append(f"**{label(rec)}** (`detect.method = \"{rec[0]}\"`, `centroider = \"{rec[1]}\"`, "
-                     f"`threshold = {rec[2]}`, `min_area_px = {rec[3]}`, `bias_correction = {str(rec[4]).lower()}`), "
-                     f"{float(speed[rec]):.0f} images/s: the smallest geometric mean, over the conditions, of its tip RMS "
-                     "over the best of each condition, among the settings that found the tool in every frame.")
-        lines += ["", "| condition | recommended: tip RMS | bias | std | today's default: tip RMS | bias | std |",
-                  "|---|---|---|---|---|---|---|"]
+        lines.append(f"Most accurate: **{label(rec)}** ({_fields(rec)}), {float(speed[rec]):.0f} images/s: the smallest "
+                     "geometric mean, over the conditions, of its tip RMS over the best of each condition, among the "
+                     "settings that found the tool in every frame.")
+        if fast is not None and fast != rec:
+            lines.append(f"As a default detector, at least {DEFAULT_SPEED_RATIO:g}x today's default's speed: "
+                         f"**{label(fast)}** ({_fields(fast)}), {float(speed[fast]):.0f} images/s"
+                         + (": today's default itself, so it stays." if fast == DEFAULT_SETTING else "."))
+        shown = [x for x in dict.fromkeys((rec, fast)) if x is not None]
+        lines += ["", "| condition | " + " | ".join(f"{label(x)}: tip RMS | bias | std" for x in shown)
+                  + " | today's default: tip RMS | bias | std |",
+                  "|---|" + "---|---|---|" * (len(shown) + 1)]
+        per = {x: s[s["setting"] == x].set_index("condition") for x in shown}
         for c in conds:
-            if c in g.index:
-                dc = (f"{dflt.loc[c, 'tip_rms_mm']:.4f} | {dflt.loc[c, 'tip_bias_mm']:.4f} | {dflt.loc[c, 'tip_std_mm']:.4f}"
-                      if c in dflt.index else "- | - | -")
-                lines.append(f"| {c} | {g.loc[c, 'tip_rms_mm']:.4f} | {g.loc[c, 'tip_bias_mm']:.4f} | "
-                             f"{g.loc[c, 'tip_std_mm']:.4f} | {dc} |")
-        if rec != DEFAULT_SETTING and len(dflt):
+            cells = []
+            for x in shown + [DEFAULT_SETTING]:
+                g = per.get(x, dflt)
+                cells.append(f"{g.loc[c, 'tip_rms_mm']:.4f} | {g.loc[c, 'tip_bias_mm']:.4f} | {g.loc[c, 'tip_std_mm']:.4f}"
+                             if c in g.index else "- | - | -")
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+        lines.append("")
+        for x in shown:
+            if x == DEFAULT_SETTING or not len(dflt):
+                continue
+            g = per[x]
             common = [c for c in conds if c in g.index and c in dflt.index]
             better = sum(g.loc[c, "tip_rms_mm"] < dflt.loc[c, "tip_rms_mm"] for c in common)
-            lines.append("")
-            lines.append(f"It beats today's default on tip RMS in {better} of {len(common)} conditions, at "
-                         f"{float(speed[rec]) / float(speed[DEFAULT_SETTING]):.2f}x its speed.")
+            ratio = float(np.exp(np.mean([np.log(g.loc[c, "tip_rms_mm"] / dflt.loc[c, "tip_rms_mm"]) for c in common])))
+            lines.append(f"- {label(x)} beats today's default on tip RMS in {better} of {len(common)} conditions "
+                         f"(geometric mean ratio {ratio:.2f}), at {float(speed[x]) / float(speed[DEFAULT_SETTING]):.2f}x "
+                         "its speed.")
     lines.append("")
     return "\n".join(lines), files
