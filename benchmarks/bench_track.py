@@ -154,6 +154,9 @@ def main(argv=None) -> None:
     print(f"track only (from centroids):     {r_track:7.0f} {cpu[track_only]:7.0f}")
     print(f"detect + track, frame by frame:  {r_one:7.0f} {cpu[per_frame]:7.0f}   (goal >= 400)")
     print(f"detect + track_frames, batched:  {r_batch:7.0f} {cpu[batched]:7.0f}")
+    share = (1.0 / cpu[detect_all]) / (1.0 / cpu[detect_all] + 1.0 / cpu[track_only])
+    print(f"detection is {100 * share:.0f} % of the frame-by-frame step's CPU time "
+          f"({1e3 / cpu[detect_all]:.2f} ms a pair against {1e3 / cpu[track_only]:.2f} ms of tracking)")
 
 
 if __name__ == "__main__":
