@@ -55,8 +55,8 @@ _CHUNK = 8192
 
 # Unweighted batches up to this size take the short path (:func:`_register_small`): a dozen numpy
 # calls in all, where the element-wise path makes several hundred whatever the batch size. Its
-# per-element cost (LAPACK's 3x3 SVD) is higher, so it stops paying a few hundred elements on.
-_SMALL = 64
+# per-element cost (LAPACK's 3x3 SVD) is higher: measured, the two cross near 300 elements.
+_SMALL = 256
 
 
 class RegistrationStatus(enum.IntEnum):
