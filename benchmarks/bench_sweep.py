@@ -27,8 +27,11 @@ import tempfile
 import time
 import warnings
 
+# this process runs cells too (the stages alone, --scheduler none): on one thread, as a sweep's
+# workers do (a worker per core), so that the comparisons are of the same work
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("LP_NUM_THREADS", "1")
 
 
 def stage_times(frames: int, repeat: int) -> tuple[float, float]:
@@ -85,8 +88,11 @@ def main():
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
+    import cv2
+
     from tracksynth.scenarios.sweep import run_sweep
 
+    cv2.setNumThreads(1)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
           f"{args.cells} cells x {args.frames} frames of the default scenario")
     cell, alone = stage_times(args.frames, args.repeat)

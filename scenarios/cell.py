@@ -36,7 +36,14 @@ def renderer(backend: str | None = None):
     """This process's renderer, made on first use."""
     r = _RENDERER.get("r")
     if r is None:
+        import os
+
         from tracksynth.render.renderer import Renderer
+
+        if os.environ.get("TRACKSYNTH_SWEEP_WORKER"):  # a worker per core: OpenCV on one thread
+            import cv2
+
+            cv2.setNumThreads(1)
 
         r = _RENDERER["r"] = Renderer(backend)
     return r

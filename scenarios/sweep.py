@@ -675,7 +675,20 @@ def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, 
 
     cluster = None
     has_dashboard = False
+    # A cell holds its worker's GIL for a second at a time: the worker's event loop waking every
+    # 10-20 ms (the statistical profiler, the tick that watches for a blocked loop, the system
+    # monitor) takes the GIL from it at each wake-up. None of them is read here: slow them down.
     with dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
+                          "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                          "distributed.admin.system-monitor.interval": "5s",
+                          # Dask sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's
+                          # adaptive threshold: every frame's image buffers were handed back to the
+                          # kernel and faulted in again (15-20 % of a cell's render time). One
+                          # thread per worker process, for OpenGL's llvmpipe and OpenCV too: the
+                          # cluster has a worker per core.
+                          "distributed.nanny.pre-spawn-environ": {
+                              "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1,
+                              "LP_NUM_THREADS": 1, "TRACKSYNTH_SWEEP_WORKER": 1},
                           "distributed.scheduler.allowed-failures": max(3, retries + 1)}):
         if scheduler == "local":
             for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker",
