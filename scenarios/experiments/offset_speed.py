@@ -23,10 +23,11 @@ QUICK_SPEEDS_MM_S = (300.0, 900.0)
 
 
 def _motion(speed_mm_s: float, frames: int, rate_hz: float) -> dict:
-    """The default trajectory's direction (the rig's x axis, in camera 1) at ``speed_mm_s``,
-    started so that the tool crosses the same point (rig (0, 0, 1500) mm) at the middle frame
-    whatever the speed: every cell sees the same stretch of the volume, centred, so the gain of
-    seed 000's effect does not change with the speed."""
+    """The default trajectory's direction (the rig's x axis, in camera 1) at ``speed_mm_s``, in
+    pure translation (the default's turning would move the tip by its own 0.05 m/s whatever the
+    speed), started so that the tool crosses the same point (rig (0, 0, 1500) mm) at the middle
+    frame: every cell sees the same stretch of the volume, centred, so the gain of seed 000's
+    effect does not change with the speed."""
     from tracksynth.scene import Pose, default_scenario
 
     d = default_scenario()
@@ -35,13 +36,9 @@ def _motion(speed_mm_s: float, frames: int, rate_hz: float) -> dict:
     v = R @ np.array([speed_mm_s, 0.0, 0.0])
     t_mid = 0.5 * (frames - 1) / rate_hz
     centre = d.rig.T_cam1_rig @ Pose((0.0, 0.0, 0.0), (0.0, 0.0, 1500.0))
-    # orientation at t = 0 such that it is the default's start orientation at the middle frame
-    from scipy.spatial.transform import Rotation
-
-    R0 = Rotation.from_rotvec(-t_mid * np.asarray(m.angular_velocity_rad_s)) * Rotation.from_rotvec(m.pose.rotvec_rad)
     start = np.asarray(centre.t) - t_mid * v
-    return {"velocity_mm_s": [float(x) for x in v],
-            "pose": {"rotvec_rad": [float(x) for x in R0.as_rotvec()], "t_mm": [float(x) for x in start]}}
+    return {"velocity_mm_s": [float(x) for x in v], "angular_velocity_rad_s": [0.0, 0.0, 0.0],
+            "pose": {"rotvec_rad": [float(x) for x in m.pose.rotvec_rad], "t_mm": [float(x) for x in start]}}
 
 
 def spec(quick: bool = False):
