@@ -97,12 +97,13 @@ class SweepSpec:
     gate_px: float = 2.0
     fixed: dict = field(default_factory=dict)
     experiment: str | None = None
+    search: dict | None = None  # {"method": "optuna", "trials", "objective", "direction", "batch"}
 
     def to_dict(self) -> dict:
         d = {"name": self.name, "base": self.base, "frames": self.frames, "repeats": self.repeats, "seed": self.seed,
              "sampling": self.sampling, "samples": self.samples, "truth": self.truth,
              "save_images": self.save_images, "init_from_truth": self.init_from_truth, "gate_px": self.gate_px,
-             "experiment": self.experiment, "set": self.fixed,
+             "experiment": self.experiment, "search": self.search, "set": self.fixed,
              "axes": [{k: v for k, v in (("field", a.field), ("values", _plain(a.values)), ("range", _plain(a.range)),
                                          ("label", a.label), ("display", _plain(a.display))) if v is not None}
                       for a in self.axes],
@@ -137,15 +138,17 @@ def _tomlable(d):
 
 
 SPEC_KEYS = ("name", "base", "frames", "repeats", "seed", "sampling", "samples", "truth", "save_images",
-             "init_from_truth", "gate_px", "set", "axes", "experiment", "scenario")
+             "init_from_truth", "gate_px", "set", "axes", "search", "experiment", "scenario")
+SEARCH_KEYS = ("method", "trials", "objective", "direction", "batch")
+SEARCH_METHODS = ("optuna",)
 
 
-def load_spec(source, *, quick: bool = False) -> SweepSpec:
+def load_spec(source, *, quick: bool = False, search: dict | None = None) -> SweepSpec:
     """A sweep spec from a TOML file, a built-in experiment's name, a dict or a SweepSpec.
 
     Every axis is checked here, before any cell runs: an unknown field, a value of the wrong type
     or out of range, an empty axis or zip axes of different lengths end in one SweepError naming
-    the axis and the field.
+    the axis and the field. ``search`` sets or changes the spec's ``[search]`` (as ``--search``).
     """
     if quick and not (isinstance(source, str) and not Path(source).is_file() and "/" not in source):
         raise SweepError("--quick is for the built-in experiments (tracksynth list); a spec of your own says "
@@ -176,13 +179,22 @@ def load_spec(source, *, quick: bool = False) -> SweepSpec:
             except tomllib.TOMLDecodeError as exc:
                 raise SweepError(f"{p}: not valid TOML: {exc}") from None
             try:
-                spec = _from_dict(data, p)
+                spec = _with_search(_from_dict(data, p), search)
                 cells(spec)  # validates every axis and cell
             except SweepError as exc:
                 raise SweepError(f"{p}: {exc}") from None
             return spec
+    spec = _with_search(spec, search)
     cells(spec)  # validates every axis and cell
     return spec
+
+
+def _with_search(spec: SweepSpec, search: dict | None) -> SweepSpec:
+    if not search:
+        return spec
+    import dataclasses
+
+    return dataclasses.replace(spec, search=_search_settings({**(spec.search or {}), **search}, spec.axes))
 
 
 def _from_dict(data: dict, path: Path | None) -> SweepSpec:
@@ -264,8 +276,6 @@ def _from_dict(data: dict, path: Path | None) -> SweepSpec:
         if values is not None and (not isinstance(values, list) or not values):
             raise SweepError(f"{where} ({f}): values must be a non-empty array")
         if rng is not None:
-            if sampling != "sobol":
-                raise SweepError(f"{where} ({f}): range = [lo, hi] needs sampling = \"sobol\"")
             if not isinstance(rng, list) or len(rng) != 2:
                 raise SweepError(f"{where} ({f}): range must be [lo, hi]")
             lo, hi = (np.asarray(x, float) if _numeric(x) else None for x in rng)
@@ -286,9 +296,45 @@ def _from_dict(data: dict, path: Path | None) -> SweepSpec:
         lens = ", ".join(f"{a.field}: {len(a.values)}" for a in axes)
         raise SweepError(f"zip axes must have the same number of values ({lens})")
     experiment = data.get("experiment")
+    search = _search_settings(data.get("search"), axes)
     return SweepSpec(name=name, base=base if isinstance(base, str) else "scenario", base_plain=base_plain,
                      axes=tuple(axes), frames=frames, repeats=repeats, seed=seed, sampling=sampling, samples=samples,
-                     truth=truth, gate_px=float(gate), fixed=dict(fixed), experiment=experiment, **flags)
+                     truth=truth, gate_px=float(gate), fixed=dict(fixed), experiment=experiment, search=search,
+                     **flags)
+
+
+def _search_settings(search, axes) -> dict | None:
+    """``[search]``: an optuna search over the axes instead of their grid (see :func:`run_sweep`)."""
+    from .cell import METRICS
+
+    if search is None:
+        return None
+    if not isinstance(search, dict):
+        raise SweepError("search must be a table: method, trials, objective, direction, batch")
+    bad = sorted(set(search) - set(SEARCH_KEYS))
+    if bad:
+        raise SweepError(f"search.{bad[0]} is not a search key ({', '.join(SEARCH_KEYS)})")
+    out = {"method": search.get("method", "optuna"), "trials": search.get("trials", 20),
+           "objective": search.get("objective", "tip_rms_mm"), "direction": search.get("direction", "minimize"),
+           "batch": search.get("batch", 4)}
+    if out["method"] not in SEARCH_METHODS:
+        raise SweepError(f"search.method must be one of {', '.join(SEARCH_METHODS)}, got {out['method']!r}")
+    for key in ("trials", "batch"):
+        v = out[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise SweepError(f"search.{key} must be an integer >= 1, got {v!r}")
+    if out["objective"] not in METRICS or out["objective"] in ("frames", "render_s", "detect_s", "track_s"):
+        raise SweepError(f"search.objective must be a measured column ({', '.join(METRICS[2:-4])}), "
+                         f"got {out['objective']!r}")
+    if out["direction"] not in ("minimize", "maximize"):
+        raise SweepError(f"search.direction must be minimize or maximize, got {out['direction']!r}")
+    if not axes:
+        raise SweepError("a search needs axes to search over")
+    for a in axes:
+        if a.range is not None and np.ndim(np.asarray(a.range[0], float)) != 0:
+            raise SweepError(f"axis {a.field}: a search takes a range of numbers, not of vectors "
+                             f"(search one component: {a.field}[i])")
+    return out
 
 
 def _numeric(x) -> bool:
@@ -403,48 +449,62 @@ class Task:
 
 
 def cells(spec: SweepSpec) -> list[Task]:
-    """Every (cell, repeat) of the spec, resolved and validated."""
+    """Every (cell, repeat) of the spec, resolved and validated. For a search, whose cells are
+    chosen as it goes, the axes' values (and range ends) are checked and no task is returned."""
+    if spec.search is None and spec.sampling != "sobol":
+        ranged = [a.field for a in spec.axes if a.range is not None]
+        if ranged:
+            raise SweepError(f"axis {ranged[0]}: range = [lo, hi] needs sampling = \"sobol\" or a search")
+    if spec.search is not None:
+        for a in spec.axes:
+            for v in (a.values if a.values is not None else a.range):
+                _check_one(spec, a.field, v)
+        return []
+    checked: set = set()
+    return [t for i, cv in enumerate(cell_values(spec)) for t in cell_tasks(spec, i, cv, checked)]
+
+
+def cell_tasks(spec: SweepSpec, i: int, cv: dict, checked: set | None = None) -> list[Task]:
+    """The tasks of cell ``i`` with axis values ``cv``, one per repeat, validated."""
     from tracksynth.detect import DetectError, DetectorParams
     from tracksynth.scene import Scenario
     from tracksynth.triangulate import TrackError, TrackerSettings
 
-    values = cell_values(spec)
+    checked = set() if checked is None else checked
     base_fields = {"frames": spec.frames} if spec.frames else {}
     fixed_scen, fixed_det, fixed_trk = _split(spec.fixed)
+    scen, det, trk = _split(cv)
+    scen = {**base_fields, **fixed_scen, **scen}
+    det = {**fixed_det, **det}
+    trk = _track_fields({**fixed_trk, **trk})
+    # say which axis is at fault: check each (axis, value) once, alone on the base
+    for f, v in cv.items():
+        key = (f, json.dumps(_plain(v), sort_keys=True))
+        if key in checked:
+            continue
+        checked.add(key)
+        _check_one(spec, f, v)
+    try:
+        plain = _set_components(spec.base_plain, scen)
+        sc = Scenario.from_dict(plain)
+        det_params = DetectorParams().replace(**det)
+        trk_cal = dict(trk)
+        cal = trk_cal.pop("calibration_error", None)
+        TrackerSettings(**trk_cal)
+        if cal:
+            _check_calibration_error(cal)
+    except (ScenarioError, DetectError, TrackError, TypeError) as exc:
+        raise SweepError(f"cell {i} ({_describe(cv)}): {exc}") from None
+    if not sc.tools:
+        raise SweepError(f"cell {i} ({_describe(cv)}): the scenario has no tools to track")
     tasks = []
-    checked: set = set()
-    for i, cv in enumerate(values):
-        scen, det, trk = _split(cv)
-        scen = {**base_fields, **fixed_scen, **scen}
-        det = {**fixed_det, **det}
-        trk = _track_fields({**fixed_trk, **trk})
-        # say which axis is at fault: check each (axis, value) once, alone on the base
-        for f, v in cv.items():
-            key = (f, json.dumps(_plain(v), sort_keys=True))
-            if key in checked:
-                continue
-            checked.add(key)
-            _check_one(spec, f, v)
-        try:
-            plain = _set_components(spec.base_plain, scen)
-            sc = Scenario.from_dict(plain)
-            det_params = DetectorParams().replace(**det)
-            trk_cal = dict(trk)
-            cal = trk_cal.pop("calibration_error", None)
-            TrackerSettings(**trk_cal)
-            if cal:
-                _check_calibration_error(cal)
-        except (ScenarioError, DetectError, TrackError, TypeError) as exc:
-            raise SweepError(f"cell {i} ({_describe(cv)}): {exc}") from None
-        if not sc.tools:
-            raise SweepError(f"cell {i} ({_describe(cv)}): the scenario has no tools to track")
-        for r in range(spec.repeats):
-            sc_r = sc.replace(seed=cell_seed(spec, i, r))
-            task = {"scenario": sc_r.to_dict(), "detect": {k: getattr(det_params, k) for k in det},
-                    "track": trk, "truth": spec.truth, "init_from_truth": spec.init_from_truth,
-                    "gate_px": spec.gate_px}
-            key = hashlib.sha256(json.dumps(_plain_json(task), sort_keys=True).encode()).hexdigest()[:20]
-            tasks.append(Task(i, r, cv, task, key))
+    for r in range(spec.repeats):
+        sc_r = sc.replace(seed=cell_seed(spec, i, r))
+        task = {"scenario": sc_r.to_dict(), "detect": {k: getattr(det_params, k) for k in det},
+                "track": trk, "truth": spec.truth, "init_from_truth": spec.init_from_truth,
+                "gate_px": spec.gate_px}
+        key = hashlib.sha256(json.dumps(_plain_json(task), sort_keys=True).encode()).hexdigest()[:20]
+        tasks.append(Task(i, r, cv, task, key))
     return tasks
 
 
@@ -564,10 +624,11 @@ class SweepRun:
     scheduler: str
     dashboard: str | None = None
     completed_s: list = field(default_factory=list)  # when each task run here finished, s from the start
+    values: dict = field(default_factory=dict)  # cell -> its axis values
 
 
 def run(spec_or_path, out=None, workers: int | None = None, scheduler: str = "local", *, resume: bool = False,
-        overwrite: bool = False, quick: bool = False, progress: bool = True, retries: int = 2):
+        overwrite: bool = False, quick: bool = False, progress: bool = True, retries: int = 2, search: dict | None = None):
     """Run a sweep and return its results table.
 
     Parameters
@@ -594,14 +655,20 @@ def run(spec_or_path, out=None, workers: int | None = None, scheduler: str = "lo
         One row per (cell, repeat, tool).
     """
     return run_sweep(spec_or_path, out, workers, scheduler, resume=resume, overwrite=overwrite, quick=quick,
-                     progress=progress, retries=retries).table
+                     progress=progress, retries=retries, search=search).table
 
 
 def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str = "local", *, resume: bool = False,
-              overwrite: bool = False, quick: bool = False, progress: bool = True, retries: int = 2) -> SweepRun:
-    """:func:`run`, returning everything (table, details, timings) as a :class:`SweepRun`."""
+              overwrite: bool = False, quick: bool = False, progress: bool = True, retries: int = 2,
+              search: dict | None = None) -> SweepRun:
+    """:func:`run`, returning everything (table, details, timings) as a :class:`SweepRun`.
+
+    ``search`` (``{"method": "optuna", "trials": N, "objective": column, "direction": ...,
+    "batch": B}``, each key optional) searches the axes instead of taking their grid: ranges as
+    continuous parameters, values as choices; see :func:`_search`.
+    """
     t0 = time.perf_counter()
-    spec = load_spec(spec_or_path, quick=quick)
+    spec = load_spec(spec_or_path, quick=quick, search=search)
     if not (scheduler in SCHEDULERS or (isinstance(scheduler, str) and scheduler.startswith("tcp://"))):
         raise SweepError(f"scheduler must be local, none or tcp://HOST:PORT, got {scheduler!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -611,47 +678,44 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
     tasks = cells(spec)
     folder = _SweepFolder(out, spec, resume=resume, overwrite=overwrite) if out is not None else None
     try:
-        done = folder.finished(tasks) if folder else {}
+        done = folder.finished(tasks if spec.search is None else None) if folder else {}
         todo = [t for t in tasks if t.key not in done]
-        n_workers = _workers(workers, len(todo))
-        reused = len(tasks) - len(todo)
-        dashboard = None
+        n_search = spec.search["trials"] * spec.repeats if spec.search else 0
+        n_workers = _workers(workers, len(todo) if spec.search is None else spec.search["batch"] * spec.repeats)
         completed: list = []
-        bar = _progress(len(tasks), reused, progress)
+        bar = _progress(n_search or len(tasks), len(tasks) - len(todo), progress)
+        ran = []
+
+        def payload(t: Task) -> dict:
+            """What a worker gets: the task, and where to save the images when asked."""
+            if not (spec.save_images and folder):
+                return t.task
+            return {**t.task, "save_images_to": str(folder.out / "images" / f"cell-{t.cell:06d}-{t.repeat:03d}")}
+
+        def finish(t: Task, result: dict):
+            entry = {"cell": t.cell, "repeat": t.repeat, "key": t.key, "values": _plain_json(t.values),
+                     "result": result}
+            if folder:
+                folder.write_cell(entry)
+            done[t.key] = entry
+            completed.append(time.perf_counter() - t0)
+            ran.append(t.key)
+            bar.update(1)
+
         try:
-            def payload(t: Task) -> dict:
-                """What a worker gets: the task, and where to save the images when asked."""
-                if not (spec.save_images and folder):
-                    return t.task
-                return {**t.task, "save_images_to": str(folder.out / "images" / f"cell-{t.cell:06d}-{t.repeat:03d}")}
-
-            def finish(t: Task, result: dict):
-                entry = {"cell": t.cell, "repeat": t.repeat, "key": t.key, "values": _plain_json(t.values),
-                         "result": result}
-                if folder:
-                    folder.write_cell(entry)
-                done[t.key] = entry
-                completed.append(time.perf_counter() - t0)
-                bar.update(1)
-
-            if todo and scheduler == "none":
-                from .cell import close_renderer
-
-                try:
-                    for t in todo:
-                        finish(t, _task_entry(payload(t)))
-                finally:
-                    close_renderer()
-            elif todo:
-                dashboard = _run_dask(todo, finish, scheduler, n_workers, retries, bar, payload)
+            with _Runner(scheduler, n_workers, retries, bar, payload) as runner:
+                if spec.search is None:
+                    runner.run(todo, finish)
+                else:
+                    tasks = _search(spec, runner, done, finish, bar)
         finally:
             bar.close()
         table = _results_frame(spec, {t.key: done[t.key] for t in tasks})
         details = {(done[t.key]["cell"], done[t.key]["repeat"]): done[t.key]["result"]["details"] for t in tasks}
         seconds = time.perf_counter() - t0
-        result = SweepRun(table, None, details, spec, seconds, len(todo), reused,
-                          (1 if scheduler == "none" else n_workers) if todo else 0,
-                          scheduler, dashboard, completed)
+        result = SweepRun(table, None, details, spec, seconds, len(ran), len(tasks) - len(ran),
+                          (1 if scheduler == "none" else n_workers) if ran else 0,
+                          scheduler, runner.link, completed, {t.cell: t.values for t in tasks})
         if folder:
             result.out = folder.finish(result)
         return result
@@ -660,86 +724,157 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
             folder.release()
 
 
-def _workers(workers: int | None, n_tasks: int) -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(workers or cores, max(n_tasks, 1)))
+def _search(spec: SweepSpec, runner, done: dict, finish, bar) -> list:
+    """An optuna search over the axes: ``batch`` trials asked at a time, run as cells (each with
+    its repeats), told in trial order. The sampler (TPE) is seeded and the batch is the spec's,
+    not the number of workers, so the trials are the same however the sweep runs; a resumed
+    search asks the same trials again and finds them in ``cells/``. Returns every task run."""
+    import optuna
+
+    s = spec.search
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(direction=s["direction"], sampler=optuna.samplers.TPESampler(seed=spec.seed))
+    dists = {}
+    for a in spec.axes:
+        if a.range is not None:
+            lo, hi = a.range
+            both_int = all(isinstance(x, int) and not isinstance(x, bool) for x in (lo, hi))
+            dists[a.field] = (optuna.distributions.IntDistribution(lo, hi) if both_int
+                              else optuna.distributions.FloatDistribution(float(lo), float(hi)))
+        else:  # choices by index: values may be vectors or tables
+            dists[a.field] = optuna.distributions.CategoricalDistribution(list(range(len(a.values))))
+    tasks: list = []
+    while len(study.trials) < s["trials"]:
+        trials = [study.ask(dists) for _ in range(min(s["batch"], s["trials"] - len(study.trials)))]
+        batch = []
+        for trial in trials:
+            cv = {a.field: (trial.params[a.field] if a.range is not None else a.values[trial.params[a.field]])
+                  for a in spec.axes}
+            batch.append(cell_tasks(spec, trial.number, cv))
+        flat = [t for ts in batch for t in ts]
+        cached = sum(t.key in done for t in flat)
+        if cached:
+            bar.update(cached)
+        runner.run([t for t in flat if t.key not in done], finish)
+        for trial, ts in zip(trials, batch):
+            v = np.array([r[s["objective"]] for t in ts for r in done[t.key]["result"]["rows"]], float)
+            if len(v) and np.all(np.isfinite(v)):
+                study.tell(trial, float(v.mean()))
+            else:  # a tool not found: no value to learn from
+                study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        tasks += flat
+    return tasks
 
 
-def _run_dask(todo: list, finish, scheduler: str, n_workers: int, retries: int, bar, payload) -> str | None:
-    """Submit every task as a Dask future and finish them as they complete; returns the
-    dashboard address when there is one."""
-    import logging
+class _Runner:
+    """Runs tasks in this process (``none``) or as Dask futures, finishing each as it completes;
+    a context that starts and stops the cluster (or the connection) once for all batches."""
 
-    import dask
-    from distributed import Client, LocalCluster, as_completed
+    def __init__(self, scheduler: str, n_workers: int, retries: int, bar, payload):
+        self.scheduler, self.n_workers, self.retries, self.bar, self.payload = scheduler, n_workers, retries, bar, payload
+        self.client = self.cluster = self.link = None
+        self._config = None
 
-    cluster = None
-    has_dashboard = False
-    # A cell holds its worker's GIL for a second at a time: the worker's event loop waking every
-    # 10-20 ms (the statistical profiler, the tick that watches for a blocked loop, the system
-    # monitor) takes the GIL from it at each wake-up. None of them is read here: slow them down.
-    with dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
-                          "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
-                          "distributed.admin.system-monitor.interval": "5s",
-                          # Dask sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's
-                          # adaptive threshold: every frame's image buffers were handed back to the
-                          # kernel and faulted in again (15-20 % of a cell's render time). One
-                          # thread per worker process, for OpenGL's llvmpipe and OpenCV too: the
-                          # cluster has a worker per core.
-                          "distributed.nanny.pre-spawn-environ": {
-                              "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1,
-                              "LP_NUM_THREADS": 1, "TRACKSYNTH_SWEEP_WORKER": 1},
-                          "distributed.scheduler.allowed-failures": max(3, retries + 1)}):
-        if scheduler == "local":
+    def __enter__(self) -> "_Runner":
+        return self
+
+    def _start(self):
+        import importlib.util
+        import logging
+
+        import dask
+        from distributed import Client, LocalCluster
+
+        # A cell holds its worker's GIL for a second at a time: the worker's event loop waking every
+        # 10-20 ms (the statistical profiler, the tick that watches for a blocked loop, the system
+        # monitor) takes the GIL from it at each wake-up. None of them is read here: slow them down.
+        self._config = dask.config.set({
+            "distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
+            "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+            # Dask sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's adaptive
+            # threshold: every frame's image buffers were handed back to the kernel and faulted in
+            # again (15-20 % of a cell's render time). One thread per worker process, for OpenGL's
+            # llvmpipe and OpenCV too: the cluster has a worker per core.
+            "distributed.nanny.pre-spawn-environ": {
+                "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1,
+                "LP_NUM_THREADS": 1, "TRACKSYNTH_SWEEP_WORKER": 1},
+            "distributed.scheduler.allowed-failures": max(3, self.retries + 1)})
+        self._config.__enter__()
+        has_dashboard = False
+        if self.scheduler == "local":
             for name in ("distributed", "distributed.nanny", "distributed.scheduler", "distributed.worker",
                          "distributed.core", "distributed.http.proxy"):
                 logging.getLogger(name).setLevel(logging.ERROR)
-            import importlib.util
-
             has_dashboard = importlib.util.find_spec("bokeh") is not None  # the dashboard needs bokeh
-            dash = ":0"  # a free port: the scheduler's HTTP server starts in any case
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=dash, memory_limit=0, silence_logs=logging.ERROR)
-            client = Client(cluster)
+            # the scheduler's HTTP server starts in any case: on a free port
+            self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                                        dashboard_address=":0", memory_limit=0, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
         else:
             try:
-                client = Client(scheduler, timeout=10)
+                self.client = Client(self.scheduler, timeout=10)
             except (OSError, TimeoutError) as exc:
-                raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-        try:
-            link = None
-            if cluster is None or has_dashboard:
-                try:
-                    link = client.dashboard_link
-                except Exception:  # no dashboard
-                    link = None
-            if link:
-                bar.note(f"dashboard: {link}")
-            by_future = {}
-            for t in todo:
-                fut = client.submit(_task_entry, payload(t), key=f"cell-{t.cell}-{t.repeat}-{t.key}", pure=False,
-                                    retries=retries)
-                by_future[fut] = t
-            for fut in as_completed(list(by_future)):
-                t = by_future[fut]
-                try:
-                    result = fut.result()
-                except TracksynthError as exc:
-                    raise SweepError(f"cell {t.cell} ({_describe(t.values)}), repeat {t.repeat}: {exc}") from None
-                except Exception as exc:
-                    from distributed.scheduler import KilledWorker
+                raise SweepError(f"cannot reach the Dask scheduler at {self.scheduler}: {exc}") from None
+        if self.cluster is None or has_dashboard:
+            try:
+                self.link = self.client.dashboard_link
+            except Exception:  # no dashboard
+                self.link = None
+        if self.link:
+            self.bar.note(f"dashboard: {self.link}")
 
-                    if isinstance(exc, KilledWorker):
-                        raise SweepError(f"cell {t.cell} ({_describe(t.values)}) killed its worker again and "
-                                         f"again; finished cells are kept, run with --resume") from None
-                    raise
-                finish(t, result)
-                fut.release()
-            return link
+    def run(self, tasks: list, finish) -> None:
+        if not tasks:
+            return
+        if self.scheduler == "none":
+            for t in tasks:
+                finish(t, _task_entry(self.payload(t)))
+            return
+        if self.client is None:
+            self._start()
+        from distributed import as_completed
+
+        by_future = {}
+        for t in tasks:
+            fut = self.client.submit(_task_entry, self.payload(t), key=f"cell-{t.cell}-{t.repeat}-{t.key}",
+                                     pure=False, retries=self.retries)
+            by_future[fut] = t
+        for fut in as_completed(list(by_future)):
+            t = by_future[fut]
+            try:
+                result = fut.result()
+            except TracksynthError as exc:
+                raise SweepError(f"cell {t.cell} ({_describe(t.values)}), repeat {t.repeat}: {exc}") from None
+            except Exception as exc:
+                from distributed.scheduler import KilledWorker
+
+                if isinstance(exc, KilledWorker):
+                    raise SweepError(f"cell {t.cell} ({_describe(t.values)}) killed its worker again and "
+                                     f"again; finished cells are kept, run with --resume") from None
+                raise
+            finish(t, result)
+            fut.release()
+
+    def __exit__(self, *exc):
+        try:
+            if self.client is not None:
+                self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            if self._config is not None:
+                self._config.__exit__(None, None, None)
+            if self.scheduler == "none":
+                from .cell import close_renderer
+
+                close_renderer()
+        return False
+
+
+def _workers(workers: int | None, n_tasks: int) -> int:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(workers or cores, max(n_tasks, 1)))
 
 
 class _progress:
@@ -817,13 +952,13 @@ class _SweepFolder:
             self._write(out / mark, mark_text.encode())
         self._write(out / "sweep.toml", spec_text.encode())
 
-    def finished(self, tasks: list) -> dict:
-        """Entries already in ``cells/`` whose key is one of ``tasks``'."""
-        keys = {t.key for t in tasks}
+    def finished(self, tasks: list | None) -> dict:
+        """Entries already in ``cells/`` whose key is one of ``tasks``' (None: any, for a search)."""
+        keys = None if tasks is None else {t.key for t in tasks}
         done = {}
         for p in (self.out / "cells").glob("*.json"):
             key = p.stem.rsplit("-", 1)[-1]
-            if key not in keys:
+            if keys is not None and key not in keys:
                 continue
             try:
                 entry = json.loads(p.read_text(encoding="utf-8"))

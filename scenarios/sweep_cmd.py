@@ -9,6 +9,7 @@ EPILOG = """examples:
   tracksynth sweep my_sweep.toml --out out/mine --workers 2
   tracksynth sweep my_sweep.toml --out out/mine --resume    # after an interruption: only what is missing
   tracksynth sweep my_sweep.toml --out out/c --scheduler tcp://10.0.0.5:8786   # an existing Dask cluster
+  tracksynth sweep tune.toml --out out/t --search optuna --trials 40   # axes with range = [lo, hi] searched
 
 my_sweep.toml:
   name = "offset-speed"
@@ -39,6 +40,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="run only the cells missing from DIR/cells/")
     p.add_argument("--overwrite", action="store_true", help="replace an existing sweep folder")
     p.add_argument("--quick", action="store_true", help="a built-in experiment's quick version (a few cells)")
+    g = p.add_argument_group("search (instead of the grid: ranges as continuous parameters, values as choices)")
+    g.add_argument("--search", choices=("optuna",), help="search the axes with optuna's TPE sampler")
+    g.add_argument("--trials", type=int, help="trials of the search (default 20)")
+    g.add_argument("--objective", help="the results column to optimise (default tip_rms_mm)")
+    g.add_argument("--direction", choices=("minimize", "maximize"), help="default minimize")
     p.set_defaults(func=sweep_command)
     return p
 
@@ -46,8 +52,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def sweep_command(args) -> str:
     from .sweep import run_sweep
 
+    from .sweep import SweepError
+
+    search = {k: v for k, v in (("method", args.search), ("trials", args.trials), ("objective", args.objective),
+                                ("direction", args.direction)) if v is not None}
+    if search and not args.search:
+        raise SweepError("--trials, --objective and --direction go with --search optuna")
     r = run_sweep(args.spec, args.out, args.workers, args.scheduler, resume=args.resume, overwrite=args.overwrite,
-                  quick=args.quick)
+                  quick=args.quick, search=search or None)
     t = r.table
     cells = t["cell"].nunique() if len(t) else 0
     lines = [f"sweep {r.spec.name}: {cells} cells x {r.spec.repeats} repeats -> {r.out}",

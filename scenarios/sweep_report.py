@@ -73,7 +73,7 @@ def _hashable(v):
 def _cell_values(result) -> dict:
     from .sweep import cell_values
 
-    return dict(enumerate(cell_values(result.spec)))
+    return result.values if result.values else dict(enumerate(cell_values(result.spec)))
 
 
 def _fmt(v) -> str:
@@ -134,7 +134,7 @@ def write_report(result, out, write) -> list[str]:
         lines += ["## Measured and predicted", "", "![measured against predicted](measured_vs_predicted.png)", ""]
         scalar_axes = [a for a in spec.axes
                        if a.display is not None or axis_scalar(list(a.values or [0.0]))[1] != "text"]
-        if spec.axes and spec.sampling != "sobol":
+        if spec.axes and spec.sampling != "sobol" and spec.search is None:
             a = spec.axes[0]
             xs, how = axis_scalar(ct[display_column(a)].tolist())
             if how != "text":
@@ -156,7 +156,7 @@ def write_report(result, out, write) -> list[str]:
                     fig.tight_layout()
                     save(fig, "line.png")
                 lines += [f"![tip error over {a.name}](line.png)", ""]
-        if len(scalar_axes) >= 2 and spec.sampling == "grid":
+        if len(scalar_axes) >= 2 and spec.sampling == "grid" and spec.search is None:
             a, b = scalar_axes[:2]
             tool = ct["tool"].iloc[0]
             g = ct[ct["tool"] == tool]
@@ -195,6 +195,10 @@ def write_report(result, out, write) -> list[str]:
     else:
         lines.append("None: every tool was found in every frame.")
     lines.append("")
+    if spec.search is not None and len(ct):
+        text, more = _search_section(result, ct, out, write)
+        lines += [text, ""]
+        files += more
     if spec.experiment:
         from .experiments import EXPERIMENTS
 
@@ -206,6 +210,34 @@ def write_report(result, out, write) -> list[str]:
               "`cells/`: one file per finished (cell, repeat), what `--resume` reuses.", ""]
     write(out / "report.md", "\n".join(lines).encode())
     return files + ["report.md"]
+
+
+def _search_section(result, ct, out, write):
+    """The search's history and its best trial."""
+    import matplotlib.pyplot as plt
+
+    s = result.spec.search
+    obj = s["objective"]
+    t = result.table
+    per = t.groupby("cell")[obj].mean()
+    best_cell = int(per.idxmin() if s["direction"] == "minimize" else per.idxmax())
+    with plt.style.context(STYLE):
+        fig, ax = plt.subplots(figsize=(7, 3.8))
+        ax.plot(per.index, per.values, "o", label="trial")
+        run = per.cummin() if s["direction"] == "minimize" else per.cummax()
+        ax.plot(per.index, run.values, "-", label="best so far")
+        ax.set_xlabel("trial")
+        ax.set_ylabel(obj)
+        ax.set_title(f"optuna search ({s['direction']} {obj}, TPE, {s['trials']} trials in batches of {s['batch']})")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        fig.tight_layout()
+        write(out / "search.png", png_bytes(fig))
+    best = result.values[best_cell]
+    text = (f"## Search\n\n{len(per)} trials of optuna's TPE sampler (seed {result.spec.seed}), batches of "
+            f"{s['batch']} run in parallel and told in order, {s['direction']} the mean of `{obj}` over each trial's "
+            f"repeats and tools. Best: trial {best_cell}, `{obj}` = {per[best_cell]:.4g}, with "
+            + ", ".join(f"`{k} = {_fmt(v)}`" for k, v in best.items()) + ".\n\n![search](search.png)")
+    return text, ["search.png"]
 
 
 def _frames(t) -> str:

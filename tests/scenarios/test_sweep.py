@@ -341,3 +341,41 @@ def test_a_bad_calibration_error_is_refused_before_any_cell(tmp_path):
         with pytest.raises(SweepError, match=words):
             run({"axes": [{"field": field, "values": [value]}]}, out=tmp_path / "o", scheduler="none")
         assert not (tmp_path / "o").exists()
+
+
+SEARCH = {"name": "tune", "base": "default", "frames": 2, "seed": 3,
+          "set": {"timing.camera2.trigger_offset_s": 0.0, "tools.tool1.motion.kind": "static"},
+          "search": {"trials": 6, "batch": 3},
+          "axes": [{"field": "detect.threshold", "range": [0.1, 0.6]},
+                   {"field": "detect.centroider", "values": ["weighted", "ellipse"]}]}
+
+
+@pytest.mark.gl
+def test_an_optuna_search_is_the_same_however_it_runs_and_resumes_from_its_cells(tmp_path):
+    a = run_sweep(SEARCH, tmp_path / "a", scheduler="none", progress=False)
+    t = a.table
+    assert sorted(t["cell"].unique()) == list(range(6)) and len(t) == 6
+    assert t["detect.threshold"].between(0.1, 0.6).all() and set(t["detect.centroider"]) <= {"weighted", "ellipse"}
+    assert t["detect.threshold"].nunique() == 6  # continuous: every trial its own value
+    b = run(SEARCH, out=tmp_path / "b", workers=2, progress=False)  # the batch, not the workers, decides
+    pd.testing.assert_frame_equal(measured(b), measured(t), check_exact=True)
+    r = run_sweep(SEARCH, tmp_path / "a", scheduler="none", resume=True, progress=False)
+    assert r.ran == 0 and r.reused == 6
+    pd.testing.assert_frame_equal(measured(r.table), measured(t), check_exact=True)
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "## Search" in report and (tmp_path / "a" / "search.png").stat().st_size > 1000
+    best = t.loc[t["tip_rms_mm"].idxmin()]
+    assert f"Best: trial {best['cell']}," in report
+
+
+@pytest.mark.parametrize("search, words", [
+    ({"method": "grid"}, "search.method must be one of optuna"),
+    ({"trials": 0}, "search.trials must be an integer >= 1"),
+    ({"objective": "nonsense"}, "search.objective must be a measured column"),
+    ({"direction": "up"}, "search.direction must be minimize or maximize"),
+    ({"budget": 3}, "search.budget is not a search key"),
+])
+def test_bad_search_settings_are_refused(search, words, tmp_path):
+    with pytest.raises(SweepError, match=words):
+        run(dict(SEARCH, search=search), out=tmp_path / "o", scheduler="none")
+    assert not (tmp_path / "o").exists()
