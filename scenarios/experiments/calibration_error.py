@@ -115,7 +115,8 @@ def contributions(result):
         d_cal = np.array([tool_calibration_error(sc.rig, ti.tool, R[k], p[k], err)[2] for k in range(len(times))])
         out.append({"cell": cell, "repeat": repeat,
                     "depth_mm": float(spec.axes[0].display[spec.axes[0].values.index(v[spec.axes[0].field])]),
-                    "tip_err": np.asarray(d["tip_err"], float), "d_timing": np.asarray(d["d_tip"], float),
+                    # the cell's prediction holds the timing and the calibration parts: take the latter off
+                    "tip_err": np.asarray(d["tip_err"], float), "d_timing": np.asarray(d["d_tip"], float) - d_cal,
                     "d_cal": d_cal, "cov_fle": np.asarray(d["cov_tip"], float),
                     "cov_cal": tip_calibration_covariance(sc.rig, ti.tool, R[0], p[0], sigma())})
     return out
