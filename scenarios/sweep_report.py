@@ -16,6 +16,7 @@ def png_bytes(fig, dpi: int = 110, **kwargs) -> bytes:
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
+    kwargs.setdefault("bbox_inches", "tight")  # legends beside the axes stay in the picture
     fig.savefig(buf, format="png", dpi=dpi, **kwargs)
     plt.close(fig)
     return buf.getvalue()
@@ -153,7 +154,6 @@ def write_report(result, out, write) -> list[str]:
                     ax.set_ylabel("tip error RMS (mm)")
                     ax.set_title(f"tip error over {a.name}")
                     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-                    fig.tight_layout()
                     save(fig, "line.png")
                 lines += [f"![tip error over {a.name}](line.png)", ""]
         if len(scalar_axes) >= 2 and spec.sampling == "grid" and spec.search is None:

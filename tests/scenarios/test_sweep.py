@@ -144,9 +144,10 @@ def test_the_table_has_the_documented_columns_and_both_files_read_back_equal(ref
         assert c in t.columns, c
     assert len(t) == 4 * 2 and set(t["found"]) == {3}
     out = reference.out
-    # the CSV holds every float's shortest round-trip text; pandas before 3 parses it exactly when
-    # asked for float_precision="round_trip"
-    pq, csv = pd.read_parquet(out / "results.parquet"), pd.read_csv(out / "results.csv", float_precision="round_trip")
+    # the CSV holds every float's shortest round-trip text; pandas 3 parses it exactly by default,
+    # pandas 2 when asked for float_precision="round_trip" (which pandas 3 deprecates)
+    exact = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+    pq, csv = pd.read_parquet(out / "results.parquet"), pd.read_csv(out / "results.csv", **exact)
     pd.testing.assert_frame_equal(pq, t)
     pd.testing.assert_frame_equal(csv, t, check_exact=True)
     # trueness and precision apart: RMS^2 = bias^2 + std^2 exactly, per row
