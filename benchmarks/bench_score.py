@@ -34,7 +34,7 @@ from scipy.optimize import linear_sum_assignment  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from tracksynth.detect import score, silhouette_ellipse  # noqa: E402
-from tracksynth.detect.score import _stats  # noqa: E402
+from tracksynth.detect.scoring import _stats  # noqa: E402
 from tracksynth.scene import builtin_tool, preset  # noqa: E402
 
 RIG = preset("vega")

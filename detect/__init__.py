@@ -11,7 +11,7 @@ DetectorParams          the detector's parameters (frozen, validated)
 Blobs, BlobFlag         the result columns and their flag bits
 correct_sphere_bias     silhouette centre -> projected sphere centre (closed form)
 silhouette_ellipse      the exact image of a sphere, in normalised coordinates
-score, DetectionScore   detections matched to the true markers: rates and centroid errors
+score, DetectionScore   detections matched to the true markers: rates and centroid errors (module scoring)
 centroid, merged, sphere, synthetic    modules: per-patch centroiders, shape tests, sphere
                         geometry, exact test images
 """
@@ -22,7 +22,7 @@ from .blobs import BlobFlag, Blobs
 from .detector import detect_blobs
 from .errors import DetectError, ImageError
 from .params import BORDER_POLICIES, CENTROIDERS, METHODS, THRESHOLD_MODES, DetectorParams
-from .score import DetectionScore, score
+from .scoring import DetectionScore, score
 from .sphere import SilhouetteEllipse, correct_sphere_bias, silhouette_ellipse
 
 __all__ = [

@@ -7,7 +7,7 @@ stray spots fall in each image. Both need ``scenario.toml``; a set without it is
 blur bins and without stray counts.
 
 Writes ``DIR/detections_eval.csv`` (one row per visible true marker and per unmatched detection,
-the columns of :data:`tracksynth.detect.score.COLUMNS`) and ``DIR/detections_eval.json`` (the
+the columns of :data:`tracksynth.detect.scoring.COLUMNS`) and ``DIR/detections_eval.json`` (the
 summary), each atomically.
 """
 
@@ -80,7 +80,7 @@ def stray_spots(scenario) -> dict:
     """Where the scenario's strays fall in each camera: columns ``camera, u_px, v_px,
     radius_px`` (the silhouette centre and its area's radius), only those wholly in front of the
     camera and inside the image."""
-    from tracksynth.detect.score import silhouette_centres
+    from tracksynth.detect.scoring import silhouette_centres
 
     rows = []
     for c, cam in enumerate(scenario.rig.cameras()):
@@ -201,7 +201,7 @@ def score_frames(frames, blobs, scenario, *, gate_px: float | None = None):
 
 
 def write_detections_eval(result, out_dir) -> tuple[Path, Path]:
-    from tracksynth.detect.score import COLUMNS
+    from tracksynth.detect.scoring import COLUMNS
     from tracksynth.render.imageset import _csv_bytes, write_bytes_atomic
 
     out_dir = Path(out_dir)
