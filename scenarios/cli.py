@@ -57,14 +57,39 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: every command and its one line for ``tracksynth --help`` (a test holds them to the commands' own)
+COMMANDS = {
+    "render": "render an image set from a scenario",
+    "list": "list the built-in scenarios, runs and experiments",
+    "run": "run a built-in scenario",
+    "detect": "find marker blobs in an image set -> DIR/detections.csv",
+    "track": "tool poses and tips from DIR/detections.csv into DIR/tracks.csv",
+    "evaluate": "compare DIR/tracks.csv with the ground truth",
+    "sweep": "run an experiment: cells over scenario, detector and tracker fields",
+    "serve": "stream tracked tool poses on OpenIGTLink (a virtual navigation camera)",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or (``command`` given) of that one alone, with the others as
+    one-line entries: a command's options need its module, and importing them all (numpy, the
+    scene model, OpenCV) cost more than the rest of ``tracksynth --help``."""
     p = argparse.ArgumentParser(prog="tracksynth",
                                 description="Synthetic optical-tracking camera frames, measured end to end from pixels.",
                                 epilog=EPILOG_MAIN, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    full = lambda name: command is None or command == name  # noqa: E731
+    for name, text in COMMANDS.items():
+        if not full(name):
+            sub.add_parser(name, help=text)
+            continue
+        _ADD[name](sub)
+    return p
 
-    r = sub.add_parser("render", help="render an image set from a scenario",
+
+def _add_render(sub) -> None:
+    r = sub.add_parser("render", help=COMMANDS["render"],
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="example:\n  tracksynth render --out out/default --frames 10\n"
                               "  tracksynth render default --out out/default\n"
@@ -83,11 +108,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render processes (default: 1 below 200 frames, else one per core; the result is the same)")
     r.set_defaults(func=_cmd_render)
 
-    lst = sub.add_parser("list", help="list the built-in scenarios, runs and experiments", epilog="example:\n  tracksynth list",
+
+def _add_list(sub) -> None:
+    lst = sub.add_parser("list", help=COMMANDS["list"], epilog="example:\n  tracksynth list",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     lst.set_defaults(func=_cmd_list)
 
-    run = sub.add_parser("run", help="run a built-in scenario", epilog="example:\n  tracksynth run demo --out out/demo",
+
+def _add_run(sub) -> None:
+    run = sub.add_parser("run", help=COMMANDS["run"], epilog="example:\n  tracksynth run demo --out out/demo",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     runs = run.add_subparsers(dest="scenario", metavar="SCENARIO", required=True)
     for name in registry.BUILTIN:
@@ -99,11 +128,24 @@ def build_parser() -> argparse.ArgumentParser:
         mod.add_arguments(sp)
     run.set_defaults(func=_cmd_run)
 
-    from . import detect_cmd, evaluate_cmd, serve, sweep_cmd, track_cmd
 
-    for mod in (detect_cmd, track_cmd, evaluate_cmd, sweep_cmd, serve):
-        mod.add_parser(sub)
-    return p
+def _module_adder(module: str):
+    def add(sub):
+        import importlib
+
+        importlib.import_module(f"{__package__}.{module}").add_parser(sub)
+    return add
+
+
+_ADD = {"render": _add_render, "list": _add_list, "run": _add_run, "detect": _module_adder("detect_cmd"),
+        "track": _module_adder("track_cmd"), "evaluate": _module_adder("evaluate_cmd"),
+        "sweep": _module_adder("sweep_cmd"), "serve": _module_adder("serve")}
+
+
+def _command_of(argv: list[str]) -> str:
+    """The command ``argv`` names ("" for none: --help, --version, or a mistake)."""
+    first = next((a for a in argv if not a.startswith("-")), "")
+    return first if first in COMMANDS else ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
                 and signal.getsignal(sig) is signal.SIG_DFL):  # not where nohup ignores it
             handled.append((sig, signal.signal(sig, on_signal)))
 
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     name = f"tracksynth {args.command}"
     logger = logging.getLogger("tracksynth")  # notes of the library (workers reduced, nothing in view)

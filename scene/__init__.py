@@ -4,16 +4,43 @@ motion and sensor, as frozen validated dataclasses with a TOML form.
 Units: mm, s, rad. Cameras follow the OpenCV convention; camera 1 is the world frame.
 """
 
-from .validation import ScenarioError, TracksynthError
-from .camera import Camera
-from .motion import MOTIONS, Keyframes, Linear, Pivot, Static
-from .pose import Pose, apply, quat_wxyz
-from .rig import RIG_PRESETS, StereoRig, preset
-from .scenario import PROFILES, RenderSettings, Scenario, StereoTiming, Stray, ToolInstance, default_scenario
-from .resolve import BUILTIN_SCENARIOS, apply_overrides, builtin_names, builtin_scenario, load_scenario
-from .sensor import SENSOR_PRESETS, Sensor, sensor_preset
-from .timing import ExposureTiming
-from .tools import BUILTIN_TOOLS, MarkerTool, ToolBody, builtin_tool
+from .errors import ScenarioError, TracksynthError
+
+# name -> module: imported on first use, so that the errors (above) cost nothing to import
+_LAZY = {
+    "Camera": "camera",
+    "MOTIONS": "motion",
+    "Keyframes": "motion",
+    "Linear": "motion",
+    "Pivot": "motion",
+    "Static": "motion",
+    "Pose": "pose",
+    "apply": "pose",
+    "quat_wxyz": "pose",
+    "RIG_PRESETS": "rig",
+    "StereoRig": "rig",
+    "preset": "rig",
+    "PROFILES": "scenario",
+    "RenderSettings": "scenario",
+    "Scenario": "scenario",
+    "StereoTiming": "scenario",
+    "Stray": "scenario",
+    "ToolInstance": "scenario",
+    "default_scenario": "scenario",
+    "BUILTIN_SCENARIOS": "resolve",
+    "apply_overrides": "resolve",
+    "builtin_names": "resolve",
+    "builtin_scenario": "resolve",
+    "load_scenario": "resolve",
+    "SENSOR_PRESETS": "sensor",
+    "Sensor": "sensor",
+    "sensor_preset": "sensor",
+    "ExposureTiming": "timing",
+    "BUILTIN_TOOLS": "tools",
+    "MarkerTool": "tools",
+    "ToolBody": "tools",
+    "builtin_tool": "tools",
+}
 
 __all__ = [
     "ScenarioError", "TracksynthError", "Camera", "StereoRig", "preset", "RIG_PRESETS", "ExposureTiming", "Sensor", "SENSOR_PRESETS", "sensor_preset",
@@ -22,3 +49,17 @@ __all__ = [
     "ToolInstance", "Stray", "Scenario", "default_scenario", "PROFILES",
     "load_scenario", "apply_overrides", "builtin_scenario", "builtin_names", "BUILTIN_SCENARIOS",
 ]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -152,7 +152,7 @@ def sensor_preset(name: str, **changes) -> Sensor:
 def _dark_pmf(sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
     """Probabilities of each DN level for a pixel that collected no light: dark level plus
     gain x N(0, read_noise_e), rounded to the nearest level and clipped to the bit depth."""
-    from scipy.stats import norm
+    from scipy.special import ndtr  # the normal CDF itself (scipy.stats.norm.cdf calls it), without scipy.stats' 0.3 s import
 
     sigma = sensor.gain_dn_per_e * sensor.read_noise_e
     lo = max(0, int(np.floor(sensor.dark_level_dn - 9 * sigma)) - 1)
@@ -161,7 +161,7 @@ def _dark_pmf(sensor: Sensor) -> tuple[np.ndarray, np.ndarray]:
     if sigma == 0.0:
         pmf = (levels == np.clip(np.rint(sensor.dark_level_dn), 0, sensor.max_dn)).astype(float)
     else:
-        cdf = norm.cdf((np.concatenate([levels - 0.5, [hi + 0.5]]) - sensor.dark_level_dn) / sigma)
+        cdf = ndtr((np.concatenate([levels - 0.5, [hi + 0.5]]) - sensor.dark_level_dn) / sigma)
         # clipping piles the tails onto the end levels; beyond 9 sigma nothing is lost
         cdf[0], cdf[-1] = 0.0, 1.0
         pmf = np.diff(cdf)

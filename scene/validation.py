@@ -13,13 +13,7 @@ from typing import Any
 import numpy as np
 
 
-class TracksynthError(ValueError):
-    """Base of the errors a user can cause and fix (bad values, unreadable inputs); the CLI prints
-    them as one line and exits with code 2."""
-
-
-class ScenarioError(TracksynthError):
-    """A scenario value is missing, of the wrong type or out of range."""
+from .errors import ScenarioError, TracksynthError  # noqa: F401  (their home; named here as before)
 
 
 def check_real(name: str, value: Any, lo: float | None = None, hi: float | None = None,

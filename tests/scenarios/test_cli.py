@@ -125,3 +125,26 @@ def test_tool_tip_crf_refuses_a_negative_seed(tmp_path):
     r = run("run", "tool-tip-crf", "--out", str(tmp_path / "t"), "--seed", "-1")
     assert r.returncode == 2 and "--seed must be an integer in [0, 2^63)" in r.stderr
     assert not (tmp_path / "t").exists()
+
+
+def test_the_one_line_help_of_each_command_is_its_own():
+    """`tracksynth --help` lists the commands without importing them (COMMANDS); each command's
+    own parser must say the same."""
+    import argparse
+
+    from tracksynth.scenarios.cli import COMMANDS, build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    own = {a.dest: a.help for a in sub._choices_actions}
+    assert own == COMMANDS
+
+
+def test_help_imports_no_numpy_and_a_command_builds_only_its_parser():
+    import subprocess
+    import sys
+
+    code = ("import sys; from tracksynth.scenarios.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print('numpy' in sys.modules, 'tracksynth.scenarios.detect_cmd' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip().splitlines()[-1] == "False False", r.stdout + r.stderr
