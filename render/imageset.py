@@ -30,7 +30,6 @@ import csv
 import hashlib
 import io
 import json
-import os
 import re
 import sys
 from dataclasses import dataclass
