@@ -125,11 +125,13 @@ def test_short_writes_are_caught(tmp_path, monkeypatch):
     """cv2.imwrite can report success on a full disk; tracksynth checks the bytes on disk."""
     import os
 
+    from tracksynth.render import output  # where write_bytes_atomic lives
+
     real_fstat = os.fstat
-    monkeypatch.setattr(imageset.os, "fstat", lambda fd: os.stat_result((0,) * 6 + (3,) + (0,) * 3))
+    monkeypatch.setattr(output.os, "fstat", lambda fd: os.stat_result((0,) * 6 + (3,) + (0,) * 3))
     with pytest.raises(OSError, match="short write"):
         imageset.write_bytes_atomic(tmp_path / "x.png", b"0123456789")
-    monkeypatch.setattr(imageset.os, "fstat", real_fstat)
+    monkeypatch.setattr(output.os, "fstat", real_fstat)
     assert list(tmp_path.iterdir()) == []
 
 
