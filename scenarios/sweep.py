@@ -681,7 +681,8 @@ def run_sweep(spec_or_path, out=None, workers: int | None = None, scheduler: str
         done = folder.finished(tasks if spec.search is None else None) if folder else {}
         todo = [t for t in tasks if t.key not in done]
         n_search = spec.search["trials"] * spec.repeats if spec.search else 0
-        n_workers = _workers(workers, len(todo) if spec.search is None else spec.search["batch"] * spec.repeats)
+        n_workers = _workers(workers, len(todo) if spec.search is None else spec.search["batch"] * spec.repeats,
+                             scheduler)
         completed: list = []
         bar = _progress(n_search or len(tasks), len(tasks) - len(todo), progress)
         ran = []
@@ -872,9 +873,22 @@ class _Runner:
         return False
 
 
-def _workers(workers: int | None, n_tasks: int) -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(workers or cores, max(n_tasks, 1)))
+def _workers(workers: int | None, n_tasks: int, scheduler: str = "local") -> int:
+    """Worker processes of a local cluster: as asked, but no more than the cores, the memory (a
+    worker holds a renderer, ``WORKER_MB``) and the tasks allow; a larger request is reduced, with
+    a warning. A ``tcp://`` cluster has its own workers, and ``none`` one process."""
+    from tracksynth.render.run import WORKER_MB, available_mb, log, usable_cores
+
+    bounds = [(usable_cores(), "cores")]
+    if scheduler == "local":
+        mem = available_mb()
+        if mem is not None:
+            bounds.append((max(1, int(mem // WORKER_MB)), f"MB of memory available at {WORKER_MB} MB per worker"))
+    limit, why = min(bounds, key=lambda b: b[0])
+    if workers is not None and workers > limit and scheduler == "local":
+        log.warning("--workers %d reduced to %d: %d %s (more would only slow the sweep down)", workers, limit,
+                    limit, why)
+    return max(1, min(workers or limit, limit, max(n_tasks, 1)))
 
 
 class _progress:

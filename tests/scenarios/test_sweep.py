@@ -380,3 +380,21 @@ def test_bad_search_settings_are_refused(search, words, tmp_path):
     with pytest.raises(SweepError, match=words):
         run(dict(SEARCH, search=search), out=tmp_path / "o", scheduler="none")
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.gl
+def test_more_workers_than_cores_are_reduced_with_a_warning(tmp_path, caplog):
+    from tracksynth.render.run import usable_cores
+
+    spec = dict(SMALL, repeats=1, frames=1, axes=SMALL["axes"][:1])
+    import logging
+
+    logger = logging.getLogger("tracksynth")
+    logger.addHandler(caplog.handler)  # directly: the CLI, run earlier in this process, stops propagation
+    try:
+        with caplog.at_level("WARNING", logger="tracksynth"):
+            r = run_sweep(spec, tmp_path / "w", workers=usable_cores() + 7, progress=False)
+    finally:
+        logger.removeHandler(caplog.handler)
+    assert r.workers == min(usable_cores(), 2)  # at most the cores, and no more than the 2 tasks
+    assert any(f"--workers {usable_cores() + 7} reduced to" in m for m in caplog.messages), caplog.messages
