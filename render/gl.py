@@ -121,13 +121,46 @@ def _renderer_class():
     return _AtlasRenderer
 
 
+#: The fast path's shaders: eye-space atlas positions through the orthographic atlas projection,
+#: and a radiance per vertex, clamped to [0, 1] as pyrender's flat shader clamps its colour. The
+#: arithmetic is that of pyrender's ``flat`` shaders with identity model and view matrices, so an
+#: image drawn either way is the same to the bit.
+_ATLAS_VERT = """#version 330 core
+layout(location = 0) in vec3 position;
+layout(location = 1) in float radiance;
+uniform mat4 P;
+out float frag_radiance;
+void main()
+{
+    gl_Position = P * vec4(position, 1);
+    frag_radiance = radiance;
+}
+"""
+_ATLAS_FRAG = """#version 330 core
+in float frag_radiance;
+out vec4 frag_color;
+void main()
+{
+    frag_color = vec4(clamp(frag_radiance, 0.0, 1.0));
+}
+"""
+
+
 class GLContext:
     """An off-screen OpenGL context of a fixed size with tracksynth's renderer, reused for every
-    frame of a process (creating one costs far more than a frame)."""
+    frame of a process (creating one costs far more than a frame).
+
+    pyrender makes the context (its OSMesa and EGL platforms) and draws scenes (``render``, the
+    naive reference's path). The renderer's atlas pages, one flat-shaded indexed triangle list
+    each, go through ``draw``: one shader program, vertex array and set of buffers made once and
+    refilled per page, so a page costs a buffer upload, one draw call and a read-back instead of
+    a new pyrender primitive, its vertex array and a scene traversal.
+    """
 
     def __init__(self, width: int, height: int, backend: str | None = None):
         self.backend = select_backend(backend)
         self.width, self.height = int(width), int(height)
+        self._program = None
         try:
             import pyrender
 
@@ -165,7 +198,83 @@ class GLContext:
         finally:
             off._platform.make_uncurrent()
 
+    def _setup_draw(self):
+        from OpenGL import GL
+        from OpenGL.GL import shaders
+
+        r = self._offscreen._renderer
+        r._configure_main_framebuffer()
+        self._vao = GL.glGenVertexArrays(1)
+        GL.glBindVertexArray(self._vao)
+        self._program = shaders.compileProgram(shaders.compileShader(_ATLAS_VERT, GL.GL_VERTEX_SHADER),
+                                               shaders.compileShader(_ATLAS_FRAG, GL.GL_FRAGMENT_SHADER),
+                                               validate=False)
+        self._buffers = GL.glGenBuffers(3)  # positions, radiance, indices
+        for location, size, buf in ((0, 3, self._buffers[0]), (1, 1, self._buffers[1])):
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, buf)
+            GL.glEnableVertexAttribArray(location)
+            GL.glVertexAttribPointer(location, size, GL.GL_FLOAT, GL.GL_FALSE, 0, None)
+        GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, self._buffers[2])
+        self._P_location = GL.glGetUniformLocation(self._program, "P")
+
+    def draw(self, projection: np.ndarray, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray,
+             read_rect: tuple[int, int, int, int]) -> np.ndarray:
+        """Draw one flat-shaded triangle list and return the float32 red channel of
+        ``read_rect`` (x, y from the top, width, height), rows top to bottom.
+
+        ``positions`` (V, 3) eye-space float32, ``radiance`` (V,) float32, ``faces`` (F, 3)
+        uint32, ``projection`` (4, 4). Depth test less-than, no culling, no blending, only the
+        read rectangle cleared (to 0 and the far plane) and drawn.
+        """
+        from OpenGL import GL
+
+        off = self._offscreen
+        off._platform.make_current()
+        if self._program is None:
+            self._setup_draw()
+        x, y, w, h = (int(v) for v in read_rect)
+        r = off._renderer
+        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, r._main_fb)
+        GL.glViewport(0, 0, self.width, self.height)
+        GL.glEnable(GL.GL_SCISSOR_TEST)
+        GL.glScissor(x, self.height - y - h, w, h)
+        GL.glClearColor(0.0, 0.0, 0.0, 0.0)
+        GL.glClearDepth(1.0)
+        GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
+        GL.glEnable(GL.GL_DEPTH_TEST)
+        GL.glDepthMask(GL.GL_TRUE)
+        GL.glDepthFunc(GL.GL_LESS)
+        GL.glDepthRange(0.0, 1.0)
+        GL.glDisable(GL.GL_CULL_FACE)
+        GL.glDisable(GL.GL_BLEND)
+        GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)
+        GL.glUseProgram(self._program)
+        GL.glUniformMatrix4fv(self._P_location, 1, GL.GL_TRUE, np.ascontiguousarray(projection, np.float32))
+        GL.glBindVertexArray(self._vao)
+        pos = np.ascontiguousarray(positions, np.float32)
+        rad = np.ascontiguousarray(radiance, np.float32)
+        idx = np.ascontiguousarray(faces, np.uint32)
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self._buffers[0])
+        GL.glBufferData(GL.GL_ARRAY_BUFFER, pos.nbytes, pos, GL.GL_STREAM_DRAW)
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self._buffers[1])
+        GL.glBufferData(GL.GL_ARRAY_BUFFER, rad.nbytes, rad, GL.GL_STREAM_DRAW)
+        GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, idx.nbytes, idx, GL.GL_STREAM_DRAW)
+        GL.glDrawElements(GL.GL_TRIANGLES, idx.size, GL.GL_UNSIGNED_INT, None)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, r._main_fb)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        out = np.empty((h, w), np.float32)
+        GL.glReadPixels(x, self.height - y - h, w, h, GL.GL_RED, GL.GL_FLOAT, out)
+        return out[::-1]
+
     def close(self):
         if getattr(self, "_offscreen", None) is not None:
+            if self._program is not None:
+                from OpenGL import GL
+
+                self._offscreen._platform.make_current()
+                GL.glDeleteProgram(self._program)
+                GL.glDeleteBuffers(3, self._buffers)
+                GL.glDeleteVertexArrays(1, [self._vao])
+                self._program = None
             self._offscreen.delete()
             self._offscreen = None

@@ -75,27 +75,14 @@ class Renderer:
         self.backend = backend
         self.atlas_px = atlas_px
         self._ctx = None
-        self._scene = None
-        self._node = None
 
     # --- OpenGL -------------------------------------------------------------------------------
     def _context(self):
         if self._ctx is None:
-            from .gl import GLContext, select_backend
-
-            select_backend(self.backend)  # before pyrender imports OpenGL
-            import pyrender
+            from .gl import GLContext
 
             self._ctx = GLContext(self.atlas_px, self.atlas_px, self.backend)
-
-            class _AtlasCamera(pyrender.camera.Camera):
-                def get_projection_matrix(cam, width=None, height=None):
-                    return atlas_projection(self.atlas_px, self.atlas_px, ZNEAR_MM, ZFAR_MM)
-
-            self._scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 0.0), ambient_light=(0.0, 0.0, 0.0))
-            self._scene.add(_AtlasCamera(znear=ZNEAR_MM, zfar=ZFAR_MM), pose=np.eye(4))
-            self._material = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1.0, 1.0, 1.0, 1.0),
-                                                                doubleSided=True)
+            self._projection = atlas_projection(self.atlas_px, self.atlas_px, ZNEAR_MM, ZFAR_MM)
         return self._ctx
 
     def close(self):
@@ -105,18 +92,10 @@ class Renderer:
 
     def _draw(self, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray, width: int,
               height: int) -> np.ndarray:
-        ctx = self._context()  # first: it fixes the OpenGL platform before pyrender loads
-        import pyrender
-
-        if self._node is not None:
-            self._scene.remove_node(self._node)
-        colours = np.empty((len(positions), 4), np.float32)
-        colours[:, :3] = radiance[:, None]
-        colours[:, 3] = 1.0
-        prim = pyrender.Primitive(positions=positions.astype(np.float32), indices=faces, color_0=colours,
-                                  material=self._material, mode=pyrender.constants.GLTF.TRIANGLES)
-        self._node = self._scene.add(pyrender.Mesh([prim]))
-        return ctx.render(self._scene, (0, 0, width, height))
+        """One atlas page: triangles (atlas x, y, -depth) with a radiance per vertex, drawn and
+        read back over its top-left ``width`` x ``height``."""
+        ctx = self._context()
+        return ctx.draw(self._projection, positions, radiance, faces, (0, 0, width, height))
 
     # --- coverage -------------------------------------------------------------------------------
     def coverage(self, camera: Camera, spheres: Spheres, bodies: Bodies = Bodies(), *,
