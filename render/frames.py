@@ -134,13 +134,12 @@ def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, came
         radius += [s.radius_mm for s in scenario.strays]
         bright += [s.brightness for s in scenario.strays]
     C = np.concatenate(centres, axis=-2) if centres else np.zeros(t.shape + (0, 3))
-    coverage, _ = renderer.coverage(
+    sensor = scenario.sensor
+    coverage, _ = renderer.coverage_regions(
         cam, Spheres(C, np.asarray(radius, float), np.asarray(bright, float)), Bodies(tuple(bodies)),
         supersampling=rs.supersampling, profile_exponent=None if rs.profile == "flat" else rs.profile_exponent,
-        margin_px=1 + math.ceil(3.0 * scenario.sensor.psf_sigma_px))
-    sensor = scenario.sensor
-    electrons = sensor.electrons(coverage, timing.exposure_s)
-    image = sensor.digitise(electrons, rngs(scenario.seed, frame, camera)[0] if scenario.noise else None)
+        margin_px=1 + math.ceil(3.0 * sensor.psf_sigma_px), pad_px=sensor.blur_reach_px)
+    image = sensor.expose(coverage, timing.exposure_s, rngs(scenario.seed, frame, camera)[0] if scenario.noise else None)
     markers, poses = ground_truth(scenario, camera, timing.t_capture_s, timing.t_exposure_start_s)
     return CameraFrame(frame, camera, image, timing, n, markers, poses)
 

@@ -219,3 +219,26 @@ def pixel_coverage(poly: np.ndarray, u0: int, v0: int, u1: int, v1: int) -> np.n
             part = clip_halfplane(below, 0, x) if len(below) > 2 else below
             Q[i, j] = polygon_area(part) if len(part) > 2 else 0.0
     return Q[1:, 1:] - Q[:-1, 1:] - Q[1:, :-1] + Q[:-1, :-1]
+
+
+def disjoint_regions(boxes: np.ndarray, pad_px: int, width: int, height: int,
+                     align_px: int = 1) -> list[tuple[tuple[int, int, int, int], list[int]]]:
+    """Regions of an image that hold the boxes (N, 4: u0, v0, u1, v1 inclusive), each box grown
+    by ``pad_px`` and the columns widened to multiples of ``align_px`` (or the image edge),
+    clipped to the image, and merged until no two regions overlap.
+
+    Returns ``(region (u0, v0, u1, v1), indices of the boxes in it, ascending)`` per region.
+    """
+    b = np.asarray(boxes, int).reshape(-1, 4) + np.array([-pad_px, -pad_px, pad_px, pad_px])
+    b[:, 0] = np.clip(b[:, 0], 0, width - 1) // align_px * align_px
+    b[:, 2] = np.minimum(-(-(np.clip(b[:, 2], 0, width - 1) + 1) // align_px) * align_px, width) - 1
+    b[:, 1] = np.clip(b[:, 1], 0, height - 1)
+    b[:, 3] = np.clip(b[:, 3], 0, height - 1)
+    members = [[i] for i in range(len(b))]
+    while len(b) > 1:
+        groups = merge_boxes(b)
+        if len(groups) == len(b):
+            break
+        members = [sorted(i for g in grp for i in members[g]) for grp in groups]
+        b = np.array([[b[grp, 0].min(), b[grp, 1].min(), b[grp, 2].max(), b[grp, 3].max()] for grp in groups])
+    return [(tuple(int(v) for v in box), m) for box, m in zip(b, members)]

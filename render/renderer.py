@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracksynth.scene import Camera, TracksynthError
+from tracksynth.scene.sensor import SparseImage
 
 from . import geometry
 from .glcamera import atlas_projection, pixels_to_atlas
@@ -113,15 +114,27 @@ class Renderer:
         supersampled strip of the tile per row), so every row is integrated over its own window
         with the accuracy a global-shutter image has.
         """
+        regions, drawn = self.coverage_regions(camera, spheres, bodies, supersampling=supersampling,
+                                               profile_exponent=profile_exponent, margin_px=margin_px)
+        return regions.dense(), drawn
+
+    def coverage_regions(self, camera: Camera, spheres: Spheres, bodies: Bodies = Bodies(), *,
+                         supersampling: int = 4, profile_exponent: float | None = None, margin_px: int = 1,
+                         pad_px: int = 0) -> tuple[SparseImage, np.ndarray]:
+        """``coverage`` as a :class:`~tracksynth.scene.sensor.SparseImage`: only the regions
+        around markers, each reaching ``pad_px`` beyond every tile in it (the sensor's blur
+        needs that much zero border), disjoint, and holding exactly the values the dense image
+        has there (the same additions in the same order); the rest of the image is zero."""
         if np.ndim(spheres.centres_mm) == 4:
-            return self._coverage_rolling(camera, spheres, bodies, supersampling, profile_exponent, margin_px)
+            image, drawn = self._coverage_rolling(camera, spheres, bodies, supersampling, profile_exponent, margin_px)
+            return SparseImage.from_dense(image), drawn
         H, W = camera.height_px, camera.width_px
-        image = np.zeros((H, W), np.float32)
         C = np.asarray(spheres.centres_mm, float)
         n, K = C.shape[:2]
         r = np.asarray(spheres.radius_mm, float)
+        empty = SparseImage((H, W), (), pad_px)
         if K == 0:
-            return image, np.zeros(0, bool)
+            return empty, np.zeros(0, bool)
         # Drawable: wholly in front of the near plane at every instant, centre not far off-image.
         z_ok = np.all(C[..., 2] - r > ZNEAR_MM, axis=0)
         centre_uv = camera.project(C)
@@ -134,34 +147,37 @@ class Renderer:
         drawn = z_ok & near_image
         idx = np.nonzero(drawn)[0]
         if idx.size == 0:
-            return image, drawn
+            return empty, drawn
         n_rim = geometry.rim_vertices(float(radius_px[idx].max()))
-        n_rings = 2 if profile_exponent is None else 8
+        n_rings = 1 if profile_exponent is None else 8
         verts, rad, faces = geometry.sphere_caps(C[:, idx], r[idx], n_rim, n_rings, profile_exponent)
         rad = rad * np.asarray(spheres.brightness, float)[idx][None, :, None]
         uv = camera.project(verts)  # (n, k, V, 2)
         lo = np.floor(uv.min(axis=(0, 2)) + 0.5).astype(int) - margin_px
         hi = np.floor(uv.max(axis=(0, 2)) + 0.5).astype(int) + margin_px
         boxes = np.concatenate([lo, hi], axis=1)
-        groups = geometry.merge_boxes(boxes)
         offsets = geometry.pass_offsets(n, supersampling)
 
-        jobs = []
-        for members in groups:
-            u0, v0 = boxes[members, 0].min(), boxes[members, 1].min()
-            u1, v1 = boxes[members, 2].max(), boxes[members, 3].max()
-            if u1 < 0 or v1 < 0 or u0 > W - 1 or v0 > H - 1:
+        jobs = []  # per group of markers: box, members
+        for members in geometry.merge_boxes(boxes):
+            box = (int(boxes[members, 0].min()), int(boxes[members, 1].min()),
+                   int(boxes[members, 2].max()), int(boxes[members, 3].max()))
+            if box[2] < 0 or box[3] < 0 or box[0] > W - 1 or box[1] > H - 1:
                 continue
-
-            def tiles(members=members, box=(u0, v0, u1, v1)):
-                body_tris = _body_triangles(camera, bodies, box)
-                for i in range(n):
-                    yield (uv[i, members], verts[i, members, :, 2], rad[i, members],
-                           body_tris[i] if body_tris else (), offsets[i])
-
-            jobs.append(((u0, v0, u1, v1), n, tiles))
-        self._draw_tiles(image, jobs, faces, supersampling, n)
-        return image, drawn
+            jobs.append((box, members))
+        if not jobs:
+            return empty, drawn
+        regions = geometry.disjoint_regions(np.array([b for b, _ in jobs]), pad_px, W, H, SparseImage.ALIGN_PX)
+        canvases = [np.zeros((v1 - v0 + 1, u1 - u0 + 1), np.float32) for (u0, v0, u1, v1), _ in regions]
+        target = {}
+        for k, (_, members) in enumerate(regions):
+            for g in members:
+                target[g] = k
+        tiles = [(box, members, _body_triangles(camera, bodies, box), canvases[target[g]], regions[target[g]][0][:2])
+                 for g, (box, members) in enumerate(jobs)]
+        self._draw_tiles(tiles, uv, verts[..., 2], rad, faces, offsets, supersampling)
+        return SparseImage((H, W), tuple((v0, u0, c) for ((u0, v0, _, _), _), c in zip(regions, canvases)),
+                           pad_px), drawn
 
     def _coverage_rolling(self, camera: Camera, spheres: Spheres, bodies: Bodies, supersampling: int,
                           profile_exponent: float | None, margin_px: int) -> tuple[np.ndarray, np.ndarray]:
@@ -328,74 +344,97 @@ class Renderer:
                     x = y = shelf_h = 0
         flush()
 
-    def _draw_tiles(self, image: np.ndarray, jobs: list, faces: np.ndarray, s: int, n: int) -> None:
-        """Draw tiles into atlas pages and add their box-filtered pixels, divided by the ``n``
-        instants, to ``image``.
+    def _draw_tiles(self, jobs: list, uv: np.ndarray, z: np.ndarray, rad: np.ndarray, faces: np.ndarray,
+                    offsets: np.ndarray, s: int) -> None:
+        """Draw every group's n instants as tiles of atlas pages and add each group's mean over
+        its instants of the box-filtered tiles to its region's canvas.
 
-        ``jobs``: per group of markers ``(box (u0, v0, u1, v1), number of tiles, tiles())``, where
-        ``tiles()`` yields per tile (projected cap vertices (m, V, 2), their depths (m, V), radiance
-        (m, V), body triangles, sub-pixel offset (2,)).
+        ``uv`` (n, k, V, 2), ``z`` (n, k, V), ``rad`` (n, k, V): the projected cap vertices,
+        depths and radiance of the drawn markers; ``jobs`` per group of markers: ``(box (u0, v0,
+        u1, v1), member indices into k, body triangles per instant or None, the region's canvas,
+        the region's (u0, v0))``.
+
+        All tiles of a frame have one size (the largest box), so a page is a grid: tile t (group
+        t // n, instant t % n) sits at column t % cols and row t // cols of its page, every
+        vertex of every page is placed by one expression, a page is one draw, and its tiles'
+        pixels come from one area resize of the page (an exact s x s box mean) and one reshape.
         """
-        H, W = image.shape
-        pending, pos_parts, rad_parts, face_parts = [], [], [], []
-        x = y = shelf_h = 0
-        n_verts = 0
+        import cv2
 
-        def flush():
-            nonlocal pending, pos_parts, rad_parts, face_parts, n_verts
-            if not pending:
-                return
-            page_w = max(t[0] + t[2] for t in pending)
-            page_h = max(t[1] + t[3] for t in pending)
-            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts),
-                               np.concatenate(face_parts), page_w, page_h)
-            for ax, ay, tw, th, (u0, v0) in pending:
-                blk = atlas[ay:ay + th, ax:ax + tw].reshape(th // s, s, tw // s, s).mean(axis=(1, 3))
-                _paste(image, blk / n, u0, v0)
-            pending, pos_parts, rad_parts, face_parts, n_verts = [], [], [], [], 0
+        n = len(offsets)
+        G = len(jobs)
+        box = np.array([j[0] for j in jobs])
+        bw, bh = box[:, 2] - box[:, 0] + 1, box[:, 3] - box[:, 1] + 1
+        if (bw * s).max() > self.atlas_px or (bh * s).max() > self.atlas_px:
+            raise RenderError(f"a marker spans {int(bw.max())}x{int(bh.max())} px, more than the {self.atlas_px} px "
+                              f"atlas holds at supersampling {s}: lower render.supersampling or move it away")
+        tw, th = int(bw.max()), int(bh.max())  # tile size in image pixels
+        TW, TH = tw * s, th * s
+        total = G * n
+        capacity = (self.atlas_px // TW) * (self.atlas_px // TH)
+        cols = int(min(self.atlas_px // TW, max(1, math.ceil(math.sqrt(min(total, capacity) * TH / TW)))))
+        per_page = cols * (self.atlas_px // TH)
 
-        sized = []
-        for (u0, v0, u1, v1), count, tiles in jobs:
-            tw, th = (u1 - u0 + 1) * s, (v1 - v0 + 1) * s
-            if tw > self.atlas_px or th > self.atlas_px:
-                raise RenderError(f"a marker spans {tw // s}x{th // s} px, more than the {self.atlas_px} px atlas "
-                                  f"holds at supersampling {s}: lower render.supersampling or move it away")
-            sized.append((u0, v0, tw, th, count, tiles))
-        if not sized:
-            return
-        # shelves about as wide as the tiles' total area is tall: a squarish page to read back
-        area = sum(g[2] * g[3] * g[4] for g in sized)
-        shelf_w = int(min(self.atlas_px, max(max(g[2] for g in sized), math.ceil(1.25 * math.sqrt(area)))))
+        # caps in tile order: tile t = (group g, instant i), then the group's members
+        members = [j[1] for j in jobs]
+        m = np.array([len(x) for x in members])
+        perm = np.concatenate(members)
+        start = np.cumsum(m) - m
+        tile_g = np.repeat(np.arange(G), n)
+        tile_i = np.tile(np.arange(n), G)
+        caps_per_tile = m[tile_g]
+        cap_tile = np.repeat(np.arange(total), caps_per_tile)
+        first = np.cumsum(caps_per_tile) - caps_per_tile
+        cap_k = perm[start[tile_g][cap_tile] + np.arange(len(cap_tile)) - first[cap_tile]]
+        cap_i = tile_i[cap_tile]
+        local = cap_tile % per_page
+        corner = np.stack([local % cols * TW, local // cols * TH], axis=1).astype(float)
+        origin = box[tile_g[cap_tile], :2].astype(float)
+        at = corner[:, None, :] + (uv[cap_i, cap_k] - origin[:, None, :] + 0.5 - offsets[cap_i][:, None, :]) * s
+        V = uv.shape[2]
+        pos = np.concatenate([at, -z[cap_i, cap_k][..., None]], axis=-1)  # (caps, V, 3)
+        radiance = rad[cap_i, cap_k]
+        cap_page = cap_tile // per_page
 
-        for u0, v0, tw, th, _, tiles in sized:
-            origin = np.array([u0, v0], float)
-            for uv, z, rad, body_tris, offset in tiles():
-                if x + tw > shelf_w:
-                    x, y, shelf_h = 0, y + shelf_h, 0
-                if y + th > self.atlas_px:
-                    flush()
-                    x = y = shelf_h = 0
-                at = pixels_to_atlas(uv, origin, np.array([x, y], float), s, offset)
-                pos = np.concatenate([at, -z[..., None]], axis=-1).reshape(-1, 3)
-                V = uv.shape[1]
-                f = (faces[None] + (np.arange(len(uv)) * V)[:, None, None]).reshape(-1, 3)
-                pos_parts.append(pos)
-                rad_parts.append(rad.reshape(-1))
-                face_parts.append(f + n_verts)
-                n_verts += len(pos)
-                for bpos, bfaces in body_tris:
-                    at_b = pixels_to_atlas(bpos[:, :2], origin, np.array([x, y], float), s, offset)
+        blocks = np.empty((total, th, tw), np.float32)
+        for t0 in range(0, total, per_page):
+            t1 = min(total, t0 + per_page)
+            c0, c1 = np.searchsorted(cap_page, [t0 // per_page, t0 // per_page + 1])
+            count = t1 - t0
+            used_cols, used_rows = min(cols, count), -(-count // cols)
+            pos_parts = [pos[c0:c1].reshape(-1, 3)]
+            rad_parts = [radiance[c0:c1].reshape(-1)]
+            face_parts = [(faces[None] + (np.arange(c1 - c0) * V)[:, None, None]).reshape(-1, 3)]
+            n_verts = (c1 - c0) * V
+            for t in range(t0, t1):
+                body_tris = jobs[t // n][2]
+                if not body_tris:
+                    continue
+                i, g = t % n, t // n
+                x, y = (t - t0) % cols * TW, (t - t0) // cols * TH
+                for bpos, bfaces in body_tris[i]:
+                    at_b = pixels_to_atlas(bpos[:, :2], box[g, :2].astype(float), np.array([x, y], float), s, offsets[i])
                     bp, bf = _clip_to_box(np.concatenate([at_b, -bpos[:, 2:3]], axis=1), bfaces,
-                                          (x, y, x + tw, y + th))
+                                          (x, y, x + bw[g] * s, y + bh[g] * s))
                     if len(bf):
                         pos_parts.append(bp)
                         rad_parts.append(np.zeros(len(bp)))
                         face_parts.append(bf + n_verts)
                         n_verts += len(bp)
-                pending.append((x, y, tw, th, (u0, v0)))
-                x += tw
-                shelf_h = max(shelf_h, th)
-        flush()
+            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts), np.concatenate(face_parts),
+                               used_cols * TW, used_rows * TH)
+            small = cv2.resize(atlas, (used_cols * tw, used_rows * th), interpolation=cv2.INTER_AREA)
+            grid = small.reshape(used_rows, th, used_cols, tw).transpose(0, 2, 1, 3).reshape(-1, th, tw)
+            blocks[t0:t1] = grid[:count]
+
+        sums = blocks.reshape(G, n, th, tw).sum(axis=1)
+        sums /= np.float32(n)
+        for g, (job, (u0, v0)) in enumerate(zip(jobs, box[:, :2])):
+            canvas, (ru0, rv0) = job[3], job[4]
+            a0, b0 = max(0, rv0 - v0), max(0, ru0 - u0)
+            a1, b1 = min(bh[g], rv0 + canvas.shape[0] - v0), min(bw[g], ru0 + canvas.shape[1] - u0)
+            if a1 > a0 and b1 > b0:
+                canvas[v0 + a0 - rv0:v0 + a1 - rv0, u0 + b0 - ru0:u0 + b1 - ru0] += sums[g, a0:a1, b0:b1]
 
 
 def _paste(image: np.ndarray, blk: np.ndarray, u0: int, v0: int):

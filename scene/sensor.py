@@ -12,11 +12,48 @@ camera; docs/sensor.md says where each comes from.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 from functools import lru_cache
 
 import numpy as np
 
 from .validation import check_int, check_real
+
+
+@dataclass(frozen=True)
+class SparseImage:
+    """An image (float32) that is zero outside some disjoint rectangles: the renderer's coverage
+    of a frame that is almost all background.
+
+    ``regions``: per rectangle ``(v0, u0, block (h, w))``, inside the image. ``pad_px``: every
+    region reaches at least this far beyond the nonzero pixels it holds (or to the image edge),
+    and its columns start and end on multiples of ``ALIGN_PX`` (or the image edge), so that a
+    filter of that reach gives, over a region, the values it gives over the whole image: to the
+    bit, since OpenCV's row filters then run the same SIMD lanes over the same columns.
+    """
+
+    shape: tuple
+    regions: tuple = ()
+    pad_px: int = 0
+
+    ALIGN_PX: ClassVar[int] = 16
+
+    @classmethod
+    def from_dense(cls, image: np.ndarray) -> "SparseImage":
+        image = np.asarray(image, np.float32)
+        return cls(image.shape, ((0, 0, image),), max(image.shape))
+
+    @property
+    def area_px(self) -> int:
+        return sum(b.size for _, _, b in self.regions)
+
+    def dense(self) -> np.ndarray:
+        if len(self.regions) == 1 and self.regions[0][2].shape == tuple(self.shape):
+            return self.regions[0][2]
+        image = np.zeros(self.shape, np.float32)
+        for v0, u0, b in self.regions:
+            image[v0:v0 + b.shape[0], u0:u0 + b.shape[1]] = b
+        return image
 
 
 @dataclass(frozen=True)
@@ -54,6 +91,47 @@ class Sensor:
     def dtype(self):
         return np.uint8 if self.bit_depth <= 8 else np.uint16
 
+    @property
+    def blur_reach_px(self) -> int:
+        """How far the PSF blur reaches: half of OpenCV's kernel for ``psf_sigma_px`` (float
+        images: ``round(8 sigma + 1) | 1`` wide)."""
+        if self.psf_sigma_px <= 0.0:
+            return 0
+        return (int(np.rint(8.0 * self.psf_sigma_px + 1.0)) | 1) // 2
+
+    def expose(self, coverage: np.ndarray | SparseImage, exposure_s: float,
+               rng: np.random.Generator | None) -> np.ndarray:
+        """``digitise(electrons(coverage, exposure_s), rng)``, the whole sensor chain.
+
+        A :class:`SparseImage` is worked on region by region where that gives the same image to
+        the bit (no background flux, regions padded for the blur, the lit part small); the dark
+        rest of the frame is then only the sparse background draw ``digitise`` makes anyway.
+        """
+        if isinstance(coverage, np.ndarray):
+            return self.digitise(self.electrons(coverage, exposure_s), rng)
+        H, W = coverage.shape
+        if (self.background_flux_e_per_s > 0.0 or coverage.pad_px < self.blur_reach_px
+                or coverage.area_px > (H * W) // 4):
+            return self.digitise(self.electrons(coverage.dense(), exposure_s), rng)
+        regions = [(v0, u0, self.electrons(b, exposure_s)) for v0, u0, b in coverage.regions]
+        if rng is None:
+            out = np.full((H, W), self._to_dn(np.zeros(1, np.float32))[0], dtype=self.dtype)
+            for v0, u0, e in regions:
+                out[v0:v0 + e.shape[0], u0:u0 + e.shape[1]] = self._to_dn(np.minimum(e, np.float32(self.full_well_e)))
+            return out
+        where, values = [], []
+        for v0, u0, e in regions:
+            r, c = np.nonzero(e > 0)
+            where.append((r + v0) * W + (c + u0))
+            values.append(e[r, c])
+        where = np.concatenate(where) if where else np.zeros(0, np.intp)
+        values = np.concatenate(values) if values else np.zeros(0, np.float32)
+        pmf, levels = self._dark_pmf()
+        if len(where) > (H * W) // 4 or 1.0 - pmf[int(np.argmax(pmf))] > 0.05:
+            return self.digitise(SparseImage((H, W), tuple(regions)).dense(), rng)
+        order = np.argsort(where, kind="stable")  # digitise draws the lit pixels in raster order
+        return self._digitise_sparse((H, W), where[order], values[order], rng)
+
     def electrons(self, coverage: np.ndarray, exposure_s: float) -> np.ndarray:
         """Mean electrons per pixel from the exposure-averaged marker coverage (0..1)."""
         e = coverage.astype(np.float32) * np.float32(self.marker_flux_e_per_s * exposure_s)
@@ -81,20 +159,28 @@ class Sensor:
         lit = e > 0
         n_lit = int(np.count_nonzero(lit))
         pmf, levels = self._dark_pmf()
+        if n_lit > e.size // 4 or 1.0 - pmf[int(np.argmax(pmf))] > 0.05:
+            return self._dense(e, rng)
+        return self._digitise_sparse(e.shape, np.flatnonzero(lit.reshape(-1)), e[lit], rng)
+
+    def _digitise_sparse(self, shape: tuple, where: np.ndarray, lit_e: np.ndarray,
+                         rng: np.random.Generator) -> np.ndarray:
+        """The sparse background draw, then the lit pixels (flat indices ``where``, ascending,
+        electrons ``lit_e``) drawn densely in that order."""
+        pmf, levels = self._dark_pmf()
         mode = int(np.argmax(pmf))
         q = 1.0 - pmf[mode]
-        if n_lit > e.size // 4 or q > 0.05:
-            return self._dense(e, rng)
-        out = np.full(e.shape, levels[mode], dtype=self.dtype)
+        out = np.full(shape, levels[mode], dtype=self.dtype)
         flat = out.reshape(-1)
-        k = int(rng.binomial(e.size, q))
+        size = flat.size
+        k = int(rng.binomial(size, q))
         if k:
-            where = rng.choice(e.size, size=k, replace=False)
+            at = rng.choice(size, size=k, replace=False)
             rest = np.delete(np.arange(len(pmf)), mode)
             vals = rng.choice(levels[rest], size=k, p=pmf[rest] / q)
-            flat[where] = vals.astype(self.dtype)
-        if n_lit:
-            flat[np.flatnonzero(lit.reshape(-1))] = self._dense(e[lit], rng)
+            flat[at] = vals.astype(self.dtype)
+        if len(where):
+            flat[where] = self._dense(lit_e, rng)
         return out
 
     def _dense(self, e: np.ndarray, rng: np.random.Generator) -> np.ndarray:
