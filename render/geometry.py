@@ -80,11 +80,16 @@ def sphere_caps(centres: np.ndarray, radius: np.ndarray, n_rim: int, n_rings: in
     e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
     e2 = np.cross(c_hat, e1)
     phi_max = np.arccos(np.clip(r / D, -1.0, 1.0))  # rim: normal perpendicular to the sight line
-    phi = frac * phi_max[..., None]  # (..., V)
-    sin_phi, cos_phi = np.sin(phi), np.cos(phi)
-    radial = (np.cos(psi)[:, None] * e1[..., None, :] + np.sin(psi)[:, None] * e2[..., None, :])
-    normal = -cos_phi[..., None] * c_hat[..., None, :] + sin_phi[..., None] * radial
-    vertices = C[..., None, :] + r[..., None, None] * normal
+    # the polar angle takes one value per ring: sines and cosines per ring, then per vertex
+    ring = np.rint(frac * n_rings).astype(np.intp)
+    phi = (np.arange(n_rings + 1) / n_rings) * phi_max[..., None]  # (..., rings + 1)
+    sin_phi, cos_phi = np.sin(phi)[..., ring], np.cos(phi)[..., ring]
+    # worked as (..., 3, V), the long axis innermost, and returned as a (..., V, 3) view of it:
+    # the same element-wise arithmetic, without numpy's per-element loops over an axis of 3
+    radial = np.cos(psi) * e1[..., :, None] + np.sin(psi) * e2[..., :, None]
+    normal = -cos_phi[..., None, :] * c_hat[..., :, None] + sin_phi[..., None, :] * radial
+    vertices = np.swapaxes(C[..., :, None] + r[..., None, None] * normal, -1, -2)
+    normal = np.swapaxes(normal, -1, -2)
     if profile_exponent is None:
         radiance = np.ones(vertices.shape[:-1])
     else:
