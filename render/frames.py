@@ -168,8 +168,10 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
                 visible &= ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
             for k in range(len(x_cam1)):
                 markers.append((ti.tool.name, k, *x_cam1[k], ti.tool.radius_mm, *uv[k], int(visible[k]), t_capture_s))
-        q = quat_wxyz(R)
-        poses.append((ti.tool.name, *q, *p))
+        poses.append((ti.tool.name, R, p))
+    if poses:  # one conversion for all tools: scipy's per-call cost is most of a small one
+        q = quat_wxyz(np.stack([R for _, R, _ in poses]))
+        poses = [(name, *qk, *p) for (name, _, p), qk in zip(poses, q)]
     return markers, poses
 
 

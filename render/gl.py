@@ -218,9 +218,10 @@ class GLContext:
         self._P_location = GL.glGetUniformLocation(self._program, "P")
 
     def draw(self, projection: np.ndarray, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray,
-             read_rect: tuple[int, int, int, int]) -> np.ndarray:
+             read_rect: tuple[int, int, int, int], bottom_up: bool = False) -> np.ndarray:
         """Draw one flat-shaded triangle list and return the float32 red channel of
-        ``read_rect`` (x, y from the top, width, height), rows top to bottom.
+        ``read_rect`` (x, y from the top, width, height), rows top to bottom; with ``bottom_up``,
+        rows as OpenGL reads them (bottom first) in a buffer the next call reuses.
 
         ``positions`` (V, 3) eye-space float32, ``radiance`` (V,) float32, ``faces`` (F, 3)
         uint32, ``projection`` (4, 4). Depth test less-than, no culling, no blending, only the
@@ -262,9 +263,14 @@ class GLContext:
         GL.glDrawElements(GL.GL_TRIANGLES, idx.size, GL.GL_UNSIGNED_INT, None)
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, r._main_fb)
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
-        out = np.empty((h, w), np.float32)
+        if bottom_up:
+            if getattr(self, "_read_buffer", None) is None or self._read_buffer.size < w * h:
+                self._read_buffer = np.empty(w * h, np.float32)
+            out = self._read_buffer[:w * h].reshape(h, w)
+        else:
+            out = np.empty((h, w), np.float32)
         GL.glReadPixels(x, self.height - y - h, w, h, GL.GL_RED, GL.GL_FLOAT, out)
-        return out[::-1]
+        return out if bottom_up else out[::-1]
 
     def close(self):
         if getattr(self, "_offscreen", None) is not None:

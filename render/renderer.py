@@ -153,8 +153,11 @@ class Renderer:
         verts, rad, faces = geometry.sphere_caps(C[:, idx], r[idx], n_rim, n_rings, profile_exponent)
         rad = rad * np.asarray(spheres.brightness, float)[idx][None, :, None]
         uv = camera.project(verts)  # (n, k, V, 2)
-        lo = np.floor(uv.min(axis=(0, 2)) + 0.5).astype(int) - margin_px
-        hi = np.floor(uv.max(axis=(0, 2)) + 0.5).astype(int) + margin_px
+        # per marker, u and v over all instants and vertices, as one contiguous run each (a
+        # reduction over axes (0, 2) of uv itself steps through an axis of 2: 12x slower)
+        per = np.ascontiguousarray(uv.transpose(1, 3, 0, 2)).reshape(uv.shape[1], 2, -1)
+        lo = np.floor(per.min(axis=2) + 0.5).astype(int) - margin_px
+        hi = np.floor(per.max(axis=2) + 0.5).astype(int) + margin_px
         boxes = np.concatenate([lo, hi], axis=1)
         offsets = geometry.pass_offsets(n, supersampling)
 
@@ -421,9 +424,12 @@ class Renderer:
                         rad_parts.append(np.zeros(len(bp)))
                         face_parts.append(bf + n_verts)
                         n_verts += len(bp)
-            atlas = self._draw(np.concatenate(pos_parts), np.concatenate(rad_parts), np.concatenate(face_parts),
-                               used_cols * TW, used_rows * TH)
-            small = cv2.resize(atlas, (used_cols * tw, used_rows * th), interpolation=cv2.INTER_AREA)
+            # the page as OpenGL reads it, bottom row first; its s x s blocks are the same either
+            # way up (its height is a multiple of s), so only the 1/s^2 as large result is flipped
+            atlas = self._context().draw(self._projection, np.concatenate(pos_parts), np.concatenate(rad_parts),
+                                         np.concatenate(face_parts), (0, 0, used_cols * TW, used_rows * TH),
+                                         bottom_up=True)
+            small = cv2.resize(atlas, (used_cols * tw, used_rows * th), interpolation=cv2.INTER_AREA)[::-1]
             grid = small.reshape(used_rows, th, used_cols, tw).transpose(0, 2, 1, 3).reshape(-1, th, tw)
             blocks[t0:t1] = grid[:count]
 

@@ -9,6 +9,7 @@ Angular velocities are rotation vectors per second in the camera-1 frame, about 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -46,7 +47,7 @@ class Linear:
 
         t = np.asarray(t, dtype=float)
         w = np.asarray(self.angular_velocity_rad_s)
-        R = (Rotation.from_rotvec(t.reshape(-1, 1) * w) * Rotation.from_rotvec(self.pose.rotvec_rad)).as_matrix()
+        R = (Rotation.from_rotvec(t.reshape(-1, 1) * w) * _rotation(tuple(self.pose.rotvec_rad))).as_matrix()
         p = self.pose.t + t[..., None] * np.asarray(self.velocity_mm_s)
         return R.reshape(t.shape + (3, 3)), p
 
@@ -81,7 +82,7 @@ class Pivot:
         t = np.asarray(t, dtype=float)
         phi = (self.phase_rad + self.precession_rad_s * t).reshape(-1)
         axis = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=-1)
-        R = (Rotation.from_rotvec(self.tilt_rad * axis) * Rotation.from_rotvec(self.rotvec_rad)).as_matrix()
+        R = (Rotation.from_rotvec(self.tilt_rad * axis) * _rotation(tuple(self.rotvec_rad))).as_matrix()
         R = R.reshape(t.shape + (3, 3))
         p = np.asarray(self.pivot_mm) - R @ np.asarray(self.tip_mm)
         return R, p
@@ -111,16 +112,30 @@ class Keyframes:
             object.__setattr__(self, name, rows)
 
     def poses(self, t):
-        from scipy.spatial.transform import Rotation, Slerp
-
         t = np.asarray(t, dtype=float)
         times = np.asarray(self.times_s)
         tc = np.clip(t, times[0], times[-1]).reshape(-1)
-        slerp = Slerp(times, Rotation.from_rotvec(np.asarray(self.rotvecs_rad)))
+        slerp = _slerp(tuple(self.times_s), tuple(map(tuple, self.rotvecs_rad)))
         R = slerp(tc).as_matrix().reshape(t.shape + (3, 3))
         pos = np.asarray(self.positions_mm)
         p = np.stack([np.interp(tc, times, pos[:, k]) for k in range(3)], axis=-1).reshape(t.shape + (3,))
         return R, p
+
+
+@lru_cache(maxsize=256)
+def _rotation(rotvec: tuple):
+    """The constant rotation of a motion, made once: scipy's per-call overhead (tens of us) is
+    most of what a pose costs, and a frame asks every motion for poses several times."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(rotvec, float))
+
+
+@lru_cache(maxsize=64)
+def _slerp(times: tuple, rotvecs: tuple):
+    from scipy.spatial.transform import Rotation, Slerp
+
+    return Slerp(np.asarray(times, float), Rotation.from_rotvec(np.asarray(rotvecs, float)))
 
 
 def _bounded(name: str, values, limit: float, unit: str) -> None:
