@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracksynth.scene import Scenario
+from tracksynth.scene.motion import poses_of
 from tracksynth.scene.pose import apply, quat_wxyz
 from tracksynth.scene.timing import rolling_capture_times
 
@@ -72,11 +73,7 @@ def _poses_cam(scenario: Scenario, camera: int, t: np.ndarray):
     """Per tool, T_cam_tool at times t: rotations (..., 3, 3), translations (..., 3)."""
     T = scenario.rig.T_cam_cam1(camera)
     Rc, tc = T.R, T.t
-    out = []
-    for ti in scenario.tools:
-        R, p = ti.motion.poses(t)
-        out.append((Rc @ R, p @ Rc.T + tc))
-    return out
+    return [(Rc @ R, p @ Rc.T + tc) for R, p in poses_of([ti.motion for ti in scenario.tools], t)]
 
 
 def _strays_cam(scenario: Scenario, camera: int) -> np.ndarray:
@@ -153,8 +150,7 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
     et = scenario.timing[camera]
     markers, poses = [], []
     t = np.array([t_capture_s])
-    for ti in scenario.tools:
-        R, p = ti.motion.poses(t)
+    for ti, (R, p) in zip(scenario.tools, poses_of([ti.motion for ti in scenario.tools], t)):
         R, p = R[0], p[0]
         if et.rolling:
             start = t_capture_s - 0.5 * et.exposure_s if t_exposure_start_s is None else t_exposure_start_s

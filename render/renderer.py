@@ -391,12 +391,18 @@ class Renderer:
         cap_k = perm[start[tile_g][cap_tile] + np.arange(len(cap_tile)) - first[cap_tile]]
         cap_i = tile_i[cap_tile]
         local = cap_tile % per_page
-        corner = np.stack([local % cols * TW, local // cols * TH], axis=1).astype(float)
-        origin = box[tile_g[cap_tile], :2].astype(float)
-        at = corner[:, None, :] + (uv[cap_i, cap_k] - origin[:, None, :] + 0.5 - offsets[cap_i][:, None, :]) * s
+        cap_g = tile_g[cap_tile]
         V = uv.shape[2]
-        pos = np.concatenate([at, -z[cap_i, cap_k][..., None]], axis=-1)  # (caps, V, 3)
-        radiance = rad[cap_i, cap_k]
+        # atlas x, y and -depth of every vertex (glcamera.pixels_to_atlas, per coordinate), float32
+        # as OpenGL takes them
+        pos = np.empty((len(cap_tile), V, 3), np.float32)
+        for axis, at_corner in ((0, local % cols * TW), (1, local // cols * TH)):
+            pos[..., axis] = at_corner.astype(float)[:, None] + (
+                uv[cap_i, cap_k, :, axis] - box[cap_g, axis].astype(float)[:, None] + 0.5
+                - offsets[cap_i, axis][:, None]) * s
+        pos[..., 2] = z[cap_i, cap_k]
+        np.negative(pos[..., 2], out=pos[..., 2])
+        radiance = rad[cap_i, cap_k].astype(np.float32)
         cap_page = cap_tile // per_page
 
         blocks = np.empty((total, th, tw), np.float32)
@@ -407,7 +413,7 @@ class Renderer:
             used_cols, used_rows = min(cols, count), -(-count // cols)
             pos_parts = [pos[c0:c1].reshape(-1, 3)]
             rad_parts = [radiance[c0:c1].reshape(-1)]
-            face_parts = [(faces[None] + (np.arange(c1 - c0) * V)[:, None, None]).reshape(-1, 3)]
+            face_parts = [_cap_faces(faces, V, c1 - c0)]
             n_verts = (c1 - c0) * V
             for t in range(t0, t1):
                 body_tris = jobs[t // n][2]
@@ -441,6 +447,22 @@ class Renderer:
             a1, b1 = min(bh[g], rv0 + canvas.shape[0] - v0), min(bw[g], ru0 + canvas.shape[1] - u0)
             if a1 > a0 and b1 > b0:
                 canvas[v0 + a0 - rv0:v0 + a1 - rv0, u0 + b0 - ru0:u0 + b1 - ru0] += sums[g, a0:a1, b0:b1]
+
+
+def _cap_faces(faces: np.ndarray, V: int, count: int) -> np.ndarray:
+    """(count * F, 3) uint32: the faces of ``count`` caps of ``V`` vertices each, one after
+    another (cached and grown: the same for every page of the same caps)."""
+    key = (faces.tobytes(), V)
+    cached = _CAP_FACES.get(key)
+    if cached is None or len(cached) < count * len(faces):
+        n = max(count, 2 * (len(cached) // len(faces)) if cached is not None else count)
+        cached = (faces[None].astype(np.uint32) + (np.arange(n, dtype=np.uint32) * V)[:, None, None]).reshape(-1, 3)
+        _CAP_FACES.clear()
+        _CAP_FACES[key] = cached
+    return cached[:count * len(faces)]
+
+
+_CAP_FACES: dict = {}
 
 
 def _paste(image: np.ndarray, blk: np.ndarray, u0: int, v0: int):

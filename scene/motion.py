@@ -122,6 +122,29 @@ class Keyframes:
         return R, p
 
 
+def poses_of(motions, t) -> list:
+    """``[m.poses(t) for m in motions]``, the same arrays, with all ``Linear`` motions in one
+    batch: a frame asks every tool for poses, and scipy's per-call overhead, not the arithmetic,
+    is most of what one small ``poses`` costs."""
+    from scipy.spatial.transform import Rotation
+
+    t = np.asarray(t, dtype=float)
+    out = [None] * len(motions)
+    linear = [j for j, m in enumerate(motions) if type(m) is Linear]
+    if len(linear) > 1:
+        tt = t.reshape(-1, 1)
+        spins = Rotation.from_rotvec(np.concatenate([tt * np.asarray(motions[j].angular_velocity_rad_s) for j in linear]))
+        start = Rotation.from_rotvec(np.repeat(np.array([motions[j].pose.rotvec_rad for j in linear], float), len(tt), axis=0))
+        R = (spins * start).as_matrix().reshape((len(linear),) + t.shape + (3, 3))
+        for q, j in enumerate(linear):
+            m = motions[j]
+            out[j] = (R[q], m.pose.t + t[..., None] * np.asarray(m.velocity_mm_s))
+    for j, m in enumerate(motions):
+        if out[j] is None:
+            out[j] = m.poses(t)
+    return out
+
+
 @lru_cache(maxsize=256)
 def _rotation(rotvec: tuple):
     """The constant rotation of a motion, made once: scipy's per-call overhead (tens of us) is
