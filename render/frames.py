@@ -150,6 +150,7 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
     et = scenario.timing[camera]
     markers, poses = [], []
     t = np.array([t_capture_s])
+    TR, Tt = T.R, T.t
     for ti, (R, p) in zip(scenario.tools, poses_of([ti.motion for ti in scenario.tools], t)):
         R, p = R[0], p[0]
         if et.rolling:
@@ -157,13 +158,14 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
             markers += _rolling_markers(scenario, camera, ti, start)
         else:
             x_cam1 = ti.tool.markers @ R.T + p
-            x_cam = x_cam1 @ T.R.T + T.t
+            x_cam = x_cam1 @ TR.T + Tt
             uv = cam.project(x_cam)
             visible = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
             if ti.tool.body is not None and visible.any():
                 visible &= ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
-            for k in range(len(x_cam1)):
-                markers.append((ti.tool.name, k, *x_cam1[k], ti.tool.radius_mm, *uv[k], int(visible[k]), t_capture_s))
+            name, radius = ti.tool.name, ti.tool.radius_mm
+            markers += [(name, k, *xk, radius, *uvk, int(vk), t_capture_s)
+                        for k, (xk, uvk, vk) in enumerate(zip(x_cam1.tolist(), uv.tolist(), visible.tolist()))]
         poses.append((ti.tool.name, R, p))
     if poses:  # one conversion for all tools: scipy's per-call cost is most of a small one
         q = quat_wxyz(np.stack([R for _, R, _ in poses]))

@@ -9,6 +9,7 @@ and (..., 3) translations.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -48,9 +49,7 @@ class Pose:
 
     @property
     def R(self) -> np.ndarray:
-        from scipy.spatial.transform import Rotation
-
-        return Rotation.from_rotvec(self.rotvec_rad).as_matrix()
+        return _matrix(self.rotvec_rad).copy()
 
     @property
     def t(self) -> np.ndarray:
@@ -69,6 +68,15 @@ class Pose:
 
     def __matmul__(self, other: "Pose") -> "Pose":
         return Pose.from_matrix(self.matrix @ other.matrix)
+
+
+@lru_cache(maxsize=1024)
+def _matrix(rotvec: tuple) -> np.ndarray:
+    """A pose's rotation matrix, made once per rotation vector (a frame asks for the rig's
+    and every tool's many times, and scipy's per-call overhead is most of what one costs)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rotvec).as_matrix()
 
 
 def apply(R: np.ndarray, t: np.ndarray, points: np.ndarray) -> np.ndarray:
