@@ -1,0 +1,199 @@
+"""The renderer's fast path (issue 11): coverage as disjoint regions, the sensor worked region by
+region, one-ring flat caps, grid pages, batched poses. Each is held to the straightforward way it
+replaces, to the bit where the arithmetic is the same and to one supersample where it is not."""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tracksynth.render import geometry
+from tracksynth.render.frames import render_camera_frame, rngs
+from tracksynth.render.renderer import Renderer, Spheres
+from tracksynth.scene import Camera, Linear, Pivot, Pose, Sensor, Static, default_scenario, sensor_preset
+from tracksynth.scene.motion import poses_of
+from tracksynth.scene.sensor import SparseImage
+
+CAM = Camera(640, 512, 900.0, 900.0, 319.5, 255.5, k1=-0.1, k2=0.05)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    r = Renderer()
+    yield r
+    r.close()
+
+
+def _spheres(n_instants=8):
+    """Markers spread over the image, some near its edges and corners (regions clipped there),
+    two pairs close together (merged regions), one partly hidden behind another."""
+    rng = np.random.default_rng(7)
+    uv = np.array([[320, 256], [3, 200], [636, 500], [100, 2], [400, 509], [200, 300], [212, 302],
+                   [500, 100], [515, 104], [60, 450]], float)
+    z = np.array([1500, 1400, 1600, 1300, 1500, 1450, 1700, 1500, 1500, 1200], float)
+    xyz = np.column_stack([(uv[:, 0] - 319.5) / 900 * z, (uv[:, 1] - 255.5) / 900 * z, z])
+    xyz[6, 2] = xyz[5, 2] + 40.0  # behind marker 5, overlapping it in the image
+    xyz[6, :2] = xyz[5, :2] * xyz[6, 2] / xyz[5, 2] + 4.0
+    v = rng.normal(scale=1.5, size=xyz.shape)  # mm per instant
+    C = xyz[None] + np.arange(n_instants)[:, None, None] * v[None]
+    return Spheres(C, np.full(len(xyz), 5.75), np.array([1.0] * 8 + [0.37, 0.8]))
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("sensor", [
+    Sensor(),
+    sensor_preset("ir-tracker"),  # 10 bit, psf 0.5 px
+    Sensor(psf_sigma_px=1.7, bit_depth=12, read_noise_e=3.0),
+    Sensor(psf_sigma_px=2.6, shot_noise=False),
+], ids=["default", "ir-tracker", "psf-1.7", "psf-2.6"])
+@pytest.mark.parametrize("noise", [True, False])
+def test_the_sparse_sensor_chain_gives_the_dense_image_to_the_bit(renderer, sensor, noise):
+    """``expose`` on regions padded for the PSF equals ``digitise(electrons(dense))``: the same
+    electrons (the blur over a column-aligned region runs OpenCV's SIMD lanes over the same
+    columns as over the whole image) and the same random draws in the same order."""
+    spheres = _spheres()
+    regions, _ = renderer.coverage_regions(CAM, spheres, margin_px=1 + int(np.ceil(3 * sensor.psf_sigma_px)),
+                                           pad_px=sensor.blur_reach_px)
+    dense = regions.dense()
+    # the sparse path's conditions hold, so it is the sparse path that is compared
+    assert len(regions.regions) >= 6 and regions.area_px <= dense.size // 4 and regions.pad_px >= sensor.blur_reach_px
+    sparse_img = sensor.expose(regions, 5e-3, np.random.default_rng(3) if noise else None)
+    dense_img = sensor.digitise(sensor.electrons(dense, 5e-3), np.random.default_rng(3) if noise else None)
+    assert sparse_img.dtype == dense_img.dtype
+    np.testing.assert_array_equal(sparse_img, dense_img)
+
+
+@pytest.mark.gl
+def test_coverage_regions_are_the_dense_coverage(renderer):
+    """The regions hold exactly the dense image's values, and it is zero outside them."""
+    regions, drawn = renderer.coverage_regions(CAM, _spheres(), pad_px=3)
+    dense, drawn2 = renderer.coverage(CAM, _spheres())
+    np.testing.assert_array_equal(regions.dense(), dense)
+    np.testing.assert_array_equal(drawn, drawn2)
+    outside = np.ones(dense.shape, bool)
+    for v0, u0, b in regions.regions:
+        outside[v0:v0 + b.shape[0], u0:u0 + b.shape[1]] = False
+    assert not dense[outside].any()
+
+
+def test_a_sparse_image_that_cannot_be_worked_sparsely_is_worked_densely():
+    """Background light, or regions not padded enough for the blur, take the dense chain."""
+    cov = np.zeros((64, 80), np.float32)
+    cov[20:24, 30:35] = 0.5
+    img = SparseImage((64, 80), ((18, 16, cov[18:26, 16:48].copy()),), pad_px=0)
+    for s in (Sensor(background_flux_e_per_s=1e4), Sensor(psf_sigma_px=1.0)):
+        np.testing.assert_array_equal(s.expose(img, 5e-3, np.random.default_rng(1)),
+                                      s.digitise(s.electrons(cov, 5e-3), np.random.default_rng(1)))
+
+
+@pytest.mark.parametrize("sigma", [0.3, 0.5, 0.8, 1.0, 1.7, 2.5, 6.0])
+def test_blur_reach_is_opencvs_kernel_half_width(sigma):
+    """An impulse blurred by the sensor spreads exactly ``blur_reach_px`` each way."""
+    s = Sensor(psf_sigma_px=sigma)
+    e = np.zeros((101, 101), np.float32)
+    e[50, 50] = 1e4
+    out = cv2.GaussianBlur(e, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+    cols = np.nonzero(out[50])[0]
+    assert cols.max() - 50 == 50 - cols.min() == s.blur_reach_px
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(-20, 300), st.integers(-20, 200), st.integers(0, 40), st.integers(0, 40)),
+                min_size=1, max_size=25),
+       st.integers(0, 6), st.sampled_from([1, 8, 16]))
+def test_disjoint_regions_hold_every_padded_box_and_never_overlap(raw, pad, align):
+    W, H = 280, 190
+    boxes = np.array([[u, v, u + w, v + h] for u, v, w, h in raw])
+    regions = geometry.disjoint_regions(boxes, pad, W, H, align)
+    seen = sorted(i for _, m in regions for i in m)
+    assert seen == list(range(len(boxes)))
+    for (u0, v0, u1, v1), members in regions:
+        assert 0 <= u0 <= u1 <= W - 1 and 0 <= v0 <= v1 <= H - 1
+        assert u0 % align == 0 and ((u1 + 1) % align == 0 or u1 == W - 1)
+        for i in members:
+            bu0, bv0, bu1, bv1 = boxes[i]
+            assert u0 <= max(0, bu0 - pad) and v0 <= max(0, bv0 - pad)
+            assert u1 >= min(W - 1, bu1 + pad) and v1 >= min(H - 1, bv1 + pad)
+    for a in range(len(regions)):
+        for b in range(a + 1, len(regions)):
+            (a0, a1, a2, a3), (b0, b1, b2, b3) = regions[a][0], regions[b][0]
+            assert a2 < b0 or b2 < a0 or a3 < b1 or b3 < a1
+
+
+@pytest.mark.gl
+def test_flat_caps_of_one_ring_cover_what_caps_of_eight_rings_cover(renderer):
+    """A flat cap is drawn as one fan from the apex to the rim: the rim polygon is the same as
+    with more rings, so every supersample is covered by the same sphere. Depth inside the cap
+    only decides occlusion, and any surface inside a sphere with its rim orders two disjoint
+    spheres correctly (along a ray the nearer sphere's chord lies before the farther one's).
+    So the image equals the 8-ring caps' (profile exponent 0: radiance 1) to the bit, marker
+    5 partly hidden behind marker 6 included."""
+    spheres = _spheres()
+    one, _ = renderer.coverage(CAM, spheres)
+    eight, _ = renderer.coverage(CAM, spheres, profile_exponent=0.0)
+    np.testing.assert_array_equal(one, eight)
+
+
+@pytest.mark.gl
+def test_many_pages_give_the_image_of_one_page():
+    """A small atlas splits the tiles over several pages; the vertices then sit at other atlas
+    positions, whose float32 rounding may move a supersample lying exactly on an edge: equal but
+    for single supersamples of single instants (1 / (s^2 n) each) in a handful of pixels."""
+    spheres = _spheres(n_instants=16)
+    big, small = Renderer(), Renderer(atlas_px=256)
+    try:
+        pages = []
+        a, _ = big.coverage(CAM, spheres)
+        ctx = small._context()
+        draw = ctx.draw
+        ctx.draw = lambda *args, **kw: pages.append(1) or draw(*args, **kw)
+        b, _ = small.coverage(CAM, spheres)
+    finally:
+        big.close()
+        small.close()
+    assert len(pages) > 3
+    diff = np.abs(a - b)
+    assert diff.max() <= 1.0 / (4 * 4 * 16) + 1e-6
+    assert np.count_nonzero(diff > 1e-6) <= 5
+    assert a.sum() == pytest.approx(b.sum(), abs=5.0 / (4 * 4 * 16))
+
+
+def test_poses_of_is_each_motions_own_poses():
+    motions = [Linear(Pose((0.1, 2.0, -0.3), (10.0, 20.0, 1500.0)), (100.0, -50.0, 3.0), (0.5, 0.1, -2.0)),
+               Static(Pose((0.0, 3.0, 0.0), (0.0, 0.0, 1200.0))),
+               Linear(Pose((3.1, 0.0, 0.2), (-300.0, 0.0, 1400.0)), (500.0, 0.0, 80.0), (0.0, 0.6, 0.2)),
+               Pivot(),
+               Linear()]
+    for t in (np.array([0.01]), np.linspace(0.0, 0.1, 17), np.linspace(0.0, 0.02, 24).reshape(3, 8)):
+        for (R, p), m in zip(poses_of(motions, t), motions):
+            R2, p2 = m.poses(t)
+            np.testing.assert_array_equal(R, R2)
+            np.testing.assert_array_equal(p, p2)
+
+
+def test_a_poses_rotation_is_its_own_copy():
+    pose = Pose((0.2, -0.1, 0.4), (1.0, 2.0, 3.0))
+    R = pose.R
+    R[0, 0] = 99.0
+    assert pose.R[0, 0] != 99.0
+    assert Pose((0.2, -0.1, 0.4)).R[0, 0] != 99.0
+
+
+@pytest.mark.gl
+def test_a_default_frame_renders_as_the_dense_chain_would(renderer):
+    """End to end, render_camera_frame's sparse path against the dense chain on its coverage."""
+    sc = default_scenario(frames=2).replace(sensor=sensor_preset("ir-tracker"))
+    cf = render_camera_frame(renderer, sc, 1, 1)
+    from tracksynth.render.frames import _poses_cam, choose_instants, frame_timing
+    from tracksynth.render.renderer import instants
+    from tracksynth.scene.pose import apply
+
+    timing = frame_timing(sc, 1, 1)
+    n = choose_instants(sc, 1, timing)
+    (R, p), = _poses_cam(sc, 1, instants(timing.t_exposure_start_s, timing.exposure_s, n))
+    tool = sc.tools[0].tool
+    cov, _ = renderer.coverage(sc.rig.cameras()[1], Spheres(apply(R, p, tool.markers), np.full(4, tool.radius_mm), np.ones(4)),
+                               supersampling=sc.render.supersampling, margin_px=1 + int(np.ceil(3 * sc.sensor.psf_sigma_px)))
+    dense = sc.sensor.digitise(sc.sensor.electrons(cov, timing.exposure_s), rngs(sc.seed, 1, 1)[0])
+    np.testing.assert_array_equal(cf.image, dense)
