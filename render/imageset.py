@@ -226,6 +226,7 @@ class ImageSetWriter:
             raise ImageSetError(f"export must be one of {', '.join(EXPORTS)}, got {bad[0]!r}")
         self._staged = StagedOutput(out_dir, overwrite)
         self.out, self.stage, self.scenario = self._staged.out, self._staged.stage, scenario
+        self._pool, self._pending = None, []
         try:
             (self.stage / "cam0").mkdir()
             (self.stage / "cam1").mkdir()
@@ -243,20 +244,51 @@ class ImageSetWriter:
             self._staged.abort()
             raise
 
+    #: images encoded and written at most this far behind ``add`` (each holds its frame)
+    PENDING = 8
+
     def _put(self, rel: str, data: bytes):
         write_bytes_atomic(self.stage / rel, data)
         self._hashes[rel] = hashlib.sha256(data).hexdigest()
 
+    def _put_image(self, rel: str, image: np.ndarray, png: bytes | None):
+        data = png if png is not None else encode_png(image)
+        write_bytes_atomic(self.stage / rel, data)
+        return rel, hashlib.sha256(data).hexdigest()
+
+    def _settle(self, keep: int) -> None:
+        """Wait until at most ``keep`` images are still being written; an error of one surfaces
+        here, as the writing's own."""
+        while len(self._pending) > keep:
+            rel, digest = self._pending.pop(0).result()
+            self._hashes[rel] = digest
+
     def add(self, cf) -> None:
-        """Add one rendered ``CameraFrame``."""
+        """Add one rendered ``CameraFrame``. Its PNG is encoded and written on a thread of this
+        writer's while the caller renders the next frame (OpenCV's encoder and the file writes
+        release the GIL), at most ``PENDING`` behind."""
+        from concurrent.futures import ThreadPoolExecutor
+
         rel = f"cam{cf.camera}/{cf.frame:06d}.png"
-        self._put(rel, cf.png if cf.png is not None else encode_png(cf.image))
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="tracksynth-png")
+        self._settle(self.PENDING - 1)
+        self._pending.append(self._pool.submit(self._put_image, rel, cf.image, cf.png))
         t = cf.timing
         self._frames.append((cf.frame, cf.camera, rel, t.t_trigger_s, t.t_exposure_start_s, t.exposure_s))
         self._markers += [(cf.frame, cf.camera, *row) for row in cf.markers]
         self._poses += [(cf.frame, cf.camera, *row) for row in cf.poses]
 
+    def _stop(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
     def commit(self, extra: dict | None = None) -> Path:
+        try:
+            self._settle(0)
+        finally:
+            self._stop()
         order = lambda r: (r[0], r[1])
         self._put("frames.csv", _csv_bytes(FRAMES_COLUMNS, sorted(self._frames, key=order)))
         self._put("markers.csv", _csv_bytes(MARKERS_COLUMNS, sorted(self._markers, key=order)))
@@ -268,6 +300,8 @@ class ImageSetWriter:
         return self._staged.commit()
 
     def abort(self):
+        self._stop()  # nothing is written into the staging folder once it is being removed
+        self._pending = []
         self._staged.abort()
 
 

@@ -135,6 +135,32 @@ def test_short_writes_are_caught(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_an_image_write_that_fails_on_the_writer_thread_fails_the_set(tmp_path, monkeypatch):
+    """PNGs are encoded and written on a thread of the writer's, behind the rendering: an error
+    there (a full disk on the fourth image) surfaces from the call that writes the set, as the
+    error itself, and leaves nothing, no staging folder and no thread behind."""
+    import threading
+
+    from tracksynth.render.stream import render_frames, write_image_set
+
+    real = imageset.write_bytes_atomic
+    calls = []
+
+    def failing(path, data, **kw):
+        calls.append(threading.current_thread().name)
+        if str(path).endswith("cam1/000001.png"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, data, **kw)
+
+    monkeypatch.setattr(imageset, "write_bytes_atomic", failing)
+    sc = small(frames=3)
+    with pytest.raises(OSError, match="No space left on device.*000001.png"):
+        write_image_set(render_frames(sc), sc, tmp_path / "set")
+    assert list(tmp_path.iterdir()) == []
+    assert any(name.startswith("tracksynth-png") for name in calls)
+    assert not [t for t in threading.enumerate() if t.name.startswith("tracksynth-png")]
+
+
 def test_markers_behind_or_outside_a_camera_are_invisible_not_a_crash(tmp_path):
     away = ToolInstance(builtin_tool("tool2"), Static(Pose(t_mm=(0.0, 0.0, -500.0))))
     aside = ToolInstance(builtin_tool("crf64"), Static(Pose((np.pi, 0, 0), (3000.0, 0.0, 1000.0))))
