@@ -218,10 +218,11 @@ class GLContext:
         self._P_location = GL.glGetUniformLocation(self._program, "P")
 
     def draw(self, projection: np.ndarray, positions: np.ndarray, radiance: np.ndarray, faces: np.ndarray,
-             read_rect: tuple[int, int, int, int], bottom_up: bool = False) -> np.ndarray:
+             read_rect: tuple[int, int, int, int], bottom_up: bool = False, depth_test: bool = True) -> np.ndarray:
         """Draw one flat-shaded triangle list and return the float32 red channel of
         ``read_rect`` (x, y from the top, width, height), rows top to bottom; with ``bottom_up``,
-        rows as OpenGL reads them (bottom first) in a buffer the next call reuses.
+        rows as OpenGL reads them (bottom first) in a buffer the next call reuses. Without
+        ``depth_test`` (for triangles that never overlap) depth is neither cleared nor tested.
 
         ``positions`` (V, 3) eye-space float32, ``radiance`` (V,) float32, ``faces`` (F, 3)
         uint32, ``projection`` (4, 4). Depth test less-than, no culling, no blending, only the
@@ -240,12 +241,16 @@ class GLContext:
         GL.glEnable(GL.GL_SCISSOR_TEST)
         GL.glScissor(x, self.height - y - h, w, h)
         GL.glClearColor(0.0, 0.0, 0.0, 0.0)
-        GL.glClearDepth(1.0)
-        GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
-        GL.glEnable(GL.GL_DEPTH_TEST)
-        GL.glDepthMask(GL.GL_TRUE)
-        GL.glDepthFunc(GL.GL_LESS)
-        GL.glDepthRange(0.0, 1.0)
+        if depth_test:
+            GL.glClearDepth(1.0)
+            GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
+            GL.glEnable(GL.GL_DEPTH_TEST)
+            GL.glDepthMask(GL.GL_TRUE)
+            GL.glDepthFunc(GL.GL_LESS)
+            GL.glDepthRange(0.0, 1.0)
+        else:
+            GL.glClear(GL.GL_COLOR_BUFFER_BIT)
+            GL.glDisable(GL.GL_DEPTH_TEST)
         GL.glDisable(GL.GL_CULL_FACE)
         GL.glDisable(GL.GL_BLEND)
         GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)

@@ -405,6 +405,10 @@ class Renderer:
         radiance = rad[cap_i, cap_k].astype(np.float32)
         cap_page = cap_tile // per_page
 
+        # A lone marker's cap is a fan around its apex, whose triangles never overlap, and tiles
+        # never overlap each other: depth only matters where a tile holds several markers or a
+        # body (the same image either way; without it a page draws about 10 % faster).
+        overlaps = bool((m > 1).any() or any(j[2] for j in jobs))
         blocks = np.empty((total, th, tw), np.float32)
         for t0 in range(0, total, per_page):
             t1 = min(total, t0 + per_page)
@@ -434,7 +438,7 @@ class Renderer:
             # way up (its height is a multiple of s), so only the 1/s^2 as large result is flipped
             atlas = self._context().draw(self._projection, np.concatenate(pos_parts), np.concatenate(rad_parts),
                                          np.concatenate(face_parts), (0, 0, used_cols * TW, used_rows * TH),
-                                         bottom_up=True)
+                                         bottom_up=True, depth_test=overlaps)
             small = cv2.resize(atlas, (used_cols * tw, used_rows * th), interpolation=cv2.INTER_AREA)[::-1]
             grid = small.reshape(used_rows, th, used_cols, tw).transpose(0, 2, 1, 3).reshape(-1, th, tw)
             blocks[t0:t1] = grid[:count]
