@@ -96,12 +96,16 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
     et = scenario.timing[camera]
     if et.rolling:  # the windows of the first, middle and last rows
         t = t[None, :] + et.row_delay_s(np.array([0.0, 0.5, 1.0]) * (cam.height_px - 1), cam.height_px)[:, None]
-    longest = 0.0
-    for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools):
-        uv = cam.project(apply(R, p, ti.tool.markers))  # (T, M, 2) or (3, T, M, 2)
-        step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)
-        if np.all(np.isfinite(step)):
-            longest = max(longest, float(step.sum(axis=-2).max()))
+    # all tools' markers at once: (T, M, 2) or (3, T, M, 2), M over every tool
+    uv = cam.project(np.concatenate([apply(R, p, ti.tool.markers)
+                                     for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools)], axis=-2))
+    step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)
+    lead = tuple(range(step.ndim - 1))
+    starts = np.cumsum([0] + [len(ti.tool.markers) for ti in scenario.tools[:-1]])
+    finite = np.logical_and.reduceat(np.isfinite(step).all(axis=lead), starts)  # per tool
+    with np.errstate(invalid="ignore"):
+        path = np.maximum.reduceat(step.sum(axis=-2).max(axis=lead[:-1]) if step.ndim > 2 else step.sum(axis=0), starts)
+    longest = float(path[finite].max()) if finite.any() else 0.0
     need = math.ceil(longest / rs.max_step_px) if longest > 0 else 1
     return int(min(rs.max_time_samples, max(need, rs.min_passes)))
 
@@ -151,18 +155,24 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
     markers, poses = [], []
     t = np.array([t_capture_s])
     TR, Tt = T.R, T.t
-    for ti, (R, p) in zip(scenario.tools, poses_of([ti.motion for ti in scenario.tools], t)):
+    at = poses_of([ti.motion for ti in scenario.tools], t)
+    if not et.rolling and scenario.tools:  # every tool's markers projected and tested at once
+        x1 = [ti.tool.markers @ R[0].T + p[0] for ti, (R, p) in zip(scenario.tools, at)]
+        xc = [x @ TR.T + Tt for x in x1]
+        x_cam = np.concatenate(xc)
+        uv_all = cam.project(x_cam)
+        vis_all = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv_all), axis=1) & cam.in_image(np.nan_to_num(uv_all, nan=-1e9))
+        cut = np.cumsum([len(x) for x in x1])[:-1]
+        per_tool = zip(x1, xc, np.split(uv_all, cut), np.split(vis_all, cut))
+    for ti, (R, p) in zip(scenario.tools, at):
         R, p = R[0], p[0]
         if et.rolling:
             start = t_capture_s - 0.5 * et.exposure_s if t_exposure_start_s is None else t_exposure_start_s
             markers += _rolling_markers(scenario, camera, ti, start)
         else:
-            x_cam1 = ti.tool.markers @ R.T + p
-            x_cam = x_cam1 @ TR.T + Tt
-            uv = cam.project(x_cam)
-            visible = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+            x_cam1, x_cam, uv, visible = next(per_tool)
             if ti.tool.body is not None and visible.any():
-                visible &= ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
+                visible = visible & ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
             name, radius = ti.tool.name, ti.tool.radius_mm
             markers += [(name, k, *xk, radius, *uvk, int(vk), t_capture_s)
                         for k, (xk, uvk, vk) in enumerate(zip(x_cam1.tolist(), uv.tolist(), visible.tolist()))]
