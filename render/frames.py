@@ -208,20 +208,38 @@ def _rolling_markers(scenario: Scenario, camera: int, ti, t_exposure_start_s: fl
 
 
 def _occluded(mesh, R, p, T, x_cam, radius_mm) -> np.ndarray:
-    """Markers whose centre is hidden from the camera by the tool body (a ray test)."""
-    import trimesh
+    """Markers whose centre is hidden from the camera by the tool body (a ray test).
 
-    m = mesh.copy()
-    M = np.eye(4)
-    M[:3, :3] = T.R @ R
-    M[:3, 3] = T.R @ p + T.t
-    m.apply_transform(M)
+    The rays go into the tool frame, where the body's mesh and its ray intersector are made
+    once (``_intersector``), instead of the mesh being moved into the camera frame and indexed
+    anew every frame; distances are the same in either frame.
+    """
+    M = T.R @ R  # tool -> camera
+    c = T.R @ p + T.t
+    origin = -M.T @ c  # the camera centre in the tool frame
     dist = np.linalg.norm(x_cam, axis=1)
-    dirs = x_cam / dist[:, None]
-    locs, ray_idx, _ = trimesh.ray.ray_triangle.RayMeshIntersector(m).intersects_location(
-        np.zeros_like(x_cam), dirs, multiple_hits=False)
+    dirs = (x_cam / dist[:, None]) @ M  # rows: M.T @ d
+    locs, ray_idx, _ = _intersector(mesh).intersects_location(np.broadcast_to(origin, x_cam.shape), dirs,
+                                                              multiple_hits=False)
     hidden = np.zeros(len(x_cam), bool)
     if len(ray_idx):
-        hit = np.linalg.norm(locs, axis=1)
+        hit = np.linalg.norm(locs - origin, axis=1)
         hidden[ray_idx[hit < dist[ray_idx] - radius_mm]] = True
     return hidden
+
+
+_INTERSECTORS: dict = {}
+
+
+def _intersector(mesh):
+    """trimesh's ray intersector of a body mesh (``ToolBody.trimesh`` returns one cached mesh per
+    body, so this is built once per body and process)."""
+    import trimesh
+
+    key = id(mesh)
+    hit = _INTERSECTORS.get(key)
+    if hit is None or hit[0] is not mesh:
+        if len(_INTERSECTORS) > 64:
+            _INTERSECTORS.clear()
+        hit = _INTERSECTORS[key] = (mesh, trimesh.ray.ray_triangle.RayMeshIntersector(mesh))
+    return hit[1]

@@ -3,10 +3,22 @@
 For every camera and frame the renderer picks instants over *that camera's* exposure window
 (midpoint rule; their number follows the motion in pixels, see ``RenderSettings``), places every
 marker sphere at each instant, and draws each group of nearby markers once per instant into a
-small tile of a supersampled atlas, with the instant's own sub-pixel grid offset. One OpenGL draw
-fills the whole atlas; the mean of each tile's supersamples (an exact box filter over the pixel)
-averaged over the instants is the marker coverage of those pixels, which the sensor model turns
-into electrons and digital numbers. Only regions of interest around markers are ever rasterised.
+small tile of a supersampled atlas, with the instant's own sub-pixel grid offset. The mean of
+each tile's supersamples (an exact box filter over the pixel) averaged over the instants is the
+marker coverage of those pixels, which the sensor model turns into electrons and digital
+numbers. Only regions of interest around markers are ever rasterised, and only they are ever
+touched afterwards: ``coverage_regions`` returns the coverage as disjoint regions
+(:class:`~tracksynth.scene.sensor.SparseImage`), padded for the sensor's blur, and the sensor
+works on them alone (``Sensor.expose``), so an image that is 99.99 % background costs about what
+its few lit pixels cost.
+
+How a global-shutter frame is drawn (``_draw_tiles``): all tiles have the frame's largest box
+size, so an atlas page is a grid and every vertex of every tile is placed by one array
+expression; a page is one draw call through a persistent shader program and buffers
+(``gl.GLContext.draw``), read back once and box-filtered by one area resize. A flat cap is one
+fan from its apex to its rim (the rim polygon is all the coverage needs; any inscribed surface
+orders disjoint spheres correctly for occlusion), and a page whose triangles never overlap is
+drawn without the depth test.
 
 A rolling shutter exposes every row over its own window: the tile is then drawn once per row it
 covers, at that row's instants, and only that row's strip of it is kept, so each row is exactly

@@ -197,3 +197,37 @@ def test_a_default_frame_renders_as_the_dense_chain_would(renderer):
                                supersampling=sc.render.supersampling, margin_px=1 + int(np.ceil(3 * sc.sensor.psf_sigma_px)))
     dense = sc.sensor.digitise(sc.sensor.electrons(cov, timing.exposure_s), rngs(sc.seed, 1, 1)[0])
     np.testing.assert_array_equal(cf.image, dense)
+
+
+def test_the_body_ray_test_in_the_tool_frame_is_the_camera_frame_one():
+    """``_occluded`` casts the rays in the tool frame against one cached intersector; the same
+    markers come out hidden as from moving the mesh into the camera frame and casting there
+    (the first round's way), over random poses of a tool whose body covers some markers."""
+    import trimesh
+
+    from tracksynth.render.frames import _occluded
+    from tracksynth.scene import ToolBody
+
+    body = ToolBody("box", (60.0, 100.0, 8.0), Pose(t_mm=(20.0, 40.0, -15.0)))
+    mesh = body.trimesh()
+    rng = np.random.default_rng(5)
+    markers = np.array([[0, 0, 0], [50, 0, 0], [0, 80, 0], [30, 40, 10], [20, 40, -30]], float)
+    T = Pose((0.01, -0.2, 0.03), (-500.0, 2.0, 30.0))
+    hidden_any = 0
+    for _ in range(40):
+        R = Pose(tuple(rng.normal(size=3) * 1.5)).R
+        p = np.array([rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(1000, 2000)])
+        x_cam = (markers @ R.T + p) @ T.R.T + T.t
+        moved = mesh.copy()
+        Mx = np.eye(4)
+        Mx[:3, :3], Mx[:3, 3] = T.R @ R, T.R @ p + T.t
+        moved.apply_transform(Mx)
+        dist = np.linalg.norm(x_cam, axis=1)
+        locs, idx, _ = trimesh.ray.ray_triangle.RayMeshIntersector(moved).intersects_location(
+            np.zeros_like(x_cam), x_cam / dist[:, None], multiple_hits=False)
+        expected = np.zeros(len(x_cam), bool)
+        expected[idx[np.linalg.norm(locs, axis=1) < dist[idx] - 5.75]] = True
+        got = _occluded(mesh, R, p, T, x_cam, 5.75)
+        np.testing.assert_array_equal(got, expected)
+        hidden_any += got.sum()
+    assert 0 < hidden_any < 40 * len(markers)
