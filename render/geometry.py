@@ -83,20 +83,24 @@ def sphere_caps(centres: np.ndarray, radius: np.ndarray, n_rim: int, n_rings: in
     # the polar angle takes one value per ring: sines and cosines per ring, then per vertex
     ring = np.rint(frac * n_rings).astype(np.intp)
     phi = (np.arange(n_rings + 1) / n_rings) * phi_max[..., None]  # (..., rings + 1)
-    sin_phi, cos_phi = np.sin(phi)[..., ring], np.cos(phi)[..., ring]
-    # worked as (..., 3, V), the long axis innermost, and returned as a (..., V, 3) view of it:
-    # the same element-wise arithmetic, without numpy's per-element loops over an axis of 3
-    radial = np.cos(psi) * e1[..., :, None] + np.sin(psi) * e2[..., :, None]
-    normal = -cos_phi[..., None, :] * c_hat[..., :, None] + sin_phi[..., None, :] * radial
-    vertices = np.swapaxes(C[..., :, None] + r[..., None, None] * normal, -1, -2)
-    normal = np.swapaxes(normal, -1, -2)
+    # Worked as (..., 3, V), the long axis innermost, and returned as a (..., V, 3) view of it:
+    # numpy's element-wise loops over a trailing axis of 3 would cost several times more.
     if profile_exponent is None:
-        radiance = np.ones(vertices.shape[:-1])
-    else:
-        sight = -vertices / np.linalg.norm(vertices, axis=-1, keepdims=True)
-        cos_t = np.clip(np.sum(normal * sight, axis=-1), 0.0, 1.0)
-        cos_t[..., -n_rim:] = 0.0  # exactly tangent on the rim
-        radiance = cos_t ** profile_exponent if profile_exponent > 0 else np.ones_like(cos_t)
+        # No normals needed: each ring is its circle's centre plus its radius times
+        # (cos psi e1 + sin psi e2), a third of the arithmetic (the same points to 1e-13 mm).
+        centre = C[..., :, None] - (r[..., None] * np.cos(phi))[..., None, :] * c_hat[..., :, None]
+        rho = (r[..., None] * np.sin(phi))[..., None, ring]  # (..., 1, V)
+        vertices = np.swapaxes(centre[..., ring] + rho * (np.cos(psi) * e1[..., :, None])
+                               + rho * (np.sin(psi) * e2[..., :, None]), -1, -2)
+        return vertices, np.ones(vertices.shape[:-1]), faces
+    sin_phi, cos_phi = np.sin(phi)[..., ring], np.cos(phi)[..., ring]
+    radial = np.cos(psi) * e1[..., :, None] + np.sin(psi) * e2[..., :, None]
+    normal = np.swapaxes(-cos_phi[..., None, :] * c_hat[..., :, None] + sin_phi[..., None, :] * radial, -1, -2)
+    vertices = C[..., None, :] + r[..., None, None] * normal
+    sight = -vertices / np.linalg.norm(vertices, axis=-1, keepdims=True)
+    cos_t = np.clip(np.sum(normal * sight, axis=-1), 0.0, 1.0)
+    cos_t[..., -n_rim:] = 0.0  # exactly tangent on the rim
+    radiance = cos_t ** profile_exponent if profile_exponent > 0 else np.ones_like(cos_t)
     return vertices, radiance, faces
 
 

@@ -231,3 +231,19 @@ def test_the_body_ray_test_in_the_tool_frame_is_the_camera_frame_one():
         np.testing.assert_array_equal(got, expected)
         hidden_any += got.sum()
     assert 0 < hidden_any < 40 * len(markers)
+
+
+def test_flat_cap_vertices_are_the_profiled_caps_vertices():
+    """Flat caps skip the normals (ring centre plus radius along the ring): the same points as
+    the general path to rounding, 1e-12 mm at 2 m (a few ulps)."""
+    rng = np.random.default_rng(0)
+    C = rng.normal(size=(8, 20, 3)) * 300 + [0, 0, 1500]
+    r = rng.uniform(1, 8, 20)
+    for rings in (1, 2, 8):
+        flat, rad, faces = geometry.sphere_caps(C, r, 96, rings)
+        general, rad0, faces0 = geometry.sphere_caps(C, r, 96, rings, 0.0)
+        np.testing.assert_allclose(flat, general, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(rad, rad0)
+        np.testing.assert_array_equal(faces, faces0)
+        d = np.linalg.norm(flat - C[..., None, :], axis=-1)
+        np.testing.assert_allclose(d, np.broadcast_to(r[None, :, None], d.shape), rtol=0, atol=1e-12)
