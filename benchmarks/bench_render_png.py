@@ -20,6 +20,8 @@ hits all alike. Goals: default at most 2x PNG, empty at most 1.2x PNG, each extr
 +2 ms a pair (the slope of a least-squares line through 1-16 tools), 16 tools at most 40 ms.
 
     .venv/bin/python benchmarks/bench_render_png.py [--frames 20] [--rounds 5]
+
+The same script runs on an older tree for a before/after in the same session (docs/speed.md).
 """
 
 from __future__ import annotations
@@ -101,20 +103,21 @@ def main(argv=None):
         times["PNG"].append(2 * statistics.mean(pngs))
         times["zlib level 1"].append(2 * statistics.mean(png1))
         times["copy"].append(2 * statistics.mean(copies))
-        t0 = time.perf_counter()
-        for _ in range(2 * a.frames):
-            ctx.draw(r._projection, np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros((0, 3), np.uint32),
-                     (0, 0) + page)
-        times["GL round trip"].append((time.perf_counter() - t0) / a.frames)
+        if hasattr(ctx, "draw"):  # (the code before this round's renderer work had no such call)
+            t0 = time.perf_counter()
+            for _ in range(2 * a.frames):
+                ctx.draw(r._projection, np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
+                         np.zeros((0, 3), np.uint32), (0, 0) + page)
+            times["GL round trip"].append((time.perf_counter() - t0) / a.frames)
     r.close()
 
-    med = {k: statistics.median(v) * 1e3 for k, v in times.items()}
+    med = {k: statistics.median(v) * 1e3 for k, v in times.items() if v}
     png = med["PNG"]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
           f"{os.getloadavg()[0]:.1f}; python {platform.python_version()}, numpy {np.__version__}, "
           f"OpenCV {cv2.__version__}; {a.rounds} rounds x {a.frames} frames, median of rounds, ms a stereo pair")
     print(f"{'':16s} {'ms/pair':>8s} {'x PNG':>6s}")
-    for k in times:
+    for k in med:
         print(f"{k:16s} {med[k]:8.2f} {med[k] / png:6.2f}")
     xs = np.array(counts, float)
     ys = np.array([med["default" if k == 1 else f"{k} tools"] for k in counts])
