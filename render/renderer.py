@@ -231,8 +231,9 @@ class Renderer:
             return v, rd * bright[members][None, None, :, None], f, camera.project(v)  # (h, n, m, V, .)
 
         def box_of(uv, row_lo, row_hi):
-            lo = np.floor(uv.min(axis=(0, 1, 2, 3)) + 0.5).astype(int) - margin_px
-            hi = np.floor(uv.max(axis=(0, 1, 2, 3)) + 0.5).astype(int) + margin_px
+            per = np.ascontiguousarray(np.moveaxis(uv, -1, 0)).reshape(2, -1)  # u and v, each one run
+            lo = np.floor(per.min(axis=1) + 0.5).astype(int) - margin_px
+            hi = np.floor(per.max(axis=1) + 0.5).astype(int) + margin_px
             return np.array([lo[0], min(lo[1], row_lo), hi[0], max(hi[1], row_hi)])
 
         span, own = {}, {}  # per marker: the rows it needs, and its caps over them
