@@ -287,5 +287,11 @@ class GLContext:
                 GL.glDeleteBuffers(3, self._buffers)
                 GL.glDeleteVertexArrays(1, [self._vao])
                 self._program = None
-            self._offscreen.delete()
+            # What OffscreenRenderer.delete does, less its gc.collect() (40 ms a close, and
+            # nothing of ours waits on a cycle): the renderer's GL objects, then the context.
+            off = self._offscreen
+            off._platform.make_current()
+            off._renderer.delete()
+            off._platform.delete_context()
+            off._renderer = off._platform = None
             self._offscreen = None
