@@ -226,7 +226,7 @@ class ImageSetWriter:
             raise ImageSetError(f"export must be one of {', '.join(EXPORTS)}, got {bad[0]!r}")
         self._staged = StagedOutput(out_dir, overwrite)
         self.out, self.stage, self.scenario = self._staged.out, self._staged.stage, scenario
-        self._pool, self._pending = None, []
+        self._pool, self._pending, self._closed = None, [], ""
         try:
             (self.stage / "cam0").mkdir()
             (self.stage / "cam1").mkdir()
@@ -269,11 +269,15 @@ class ImageSetWriter:
         release the GIL), at most ``PENDING`` behind."""
         from concurrent.futures import ThreadPoolExecutor
 
+        if self._closed:
+            raise ImageSetError(f"this image set was already {self._closed}; start another writer")
         rel = f"cam{cf.camera}/{cf.frame:06d}.png"
         if self._pool is None:
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="tracksynth-png")
         self._settle(self.PENDING - 1)
-        self._pending.append(self._pool.submit(self._put_image, rel, cf.image, cf.png))
+        # the writer's own copy: the caller may reuse its array while the PNG is being made
+        image = None if cf.png is not None else np.array(cf.image, copy=True)
+        self._pending.append(self._pool.submit(self._put_image, rel, image, cf.png))
         t = cf.timing
         self._frames.append((cf.frame, cf.camera, rel, t.t_trigger_s, t.t_exposure_start_s, t.exposure_s))
         self._markers += [(cf.frame, cf.camera, *row) for row in cf.markers]
@@ -285,6 +289,9 @@ class ImageSetWriter:
             self._pool = None
 
     def commit(self, extra: dict | None = None) -> Path:
+        if self._closed:
+            raise ImageSetError(f"this image set was already {self._closed}")
+        self._closed = "committed"
         try:
             self._settle(0)
         finally:
@@ -300,6 +307,7 @@ class ImageSetWriter:
         return self._staged.commit()
 
     def abort(self):
+        self._closed = self._closed or "aborted"
         self._stop()  # nothing is written into the staging folder once it is being removed
         self._pending = []
         self._staged.abort()

@@ -6,19 +6,21 @@ marker sphere at each instant, and draws each group of nearby markers once per i
 small tile of a supersampled atlas, with the instant's own sub-pixel grid offset. The mean of
 each tile's supersamples (an exact box filter over the pixel) averaged over the instants is the
 marker coverage of those pixels, which the sensor model turns into electrons and digital
-numbers. Only regions of interest around markers are ever rasterised, and only they are ever
-touched afterwards: ``coverage_regions`` returns the coverage as disjoint regions
-(:class:`~tracksynth.scene.sensor.SparseImage`), padded for the sensor's blur, and the sensor
-works on them alone (``Sensor.expose``), so an image that is 99.99 % background costs about what
-its few lit pixels cost.
+numbers. Only regions of interest around markers are ever rasterised. For a global shutter
+only they are touched afterwards as well: ``coverage_regions`` returns the coverage as disjoint
+regions (:class:`~tracksynth.scene.sensor.SparseImage`), padded and column-aligned for the
+sensor's blur, and the sensor works on them alone (``Sensor.expose``; background light makes it
+work on the full frame), so an image that is 99.99 % background costs about what its few lit
+pixels cost. A rolling-shutter frame is a full-frame image.
 
-How a global-shutter frame is drawn (``_draw_tiles``): all tiles have the frame's largest box
-size, so an atlas page is a grid and every vertex of every tile is placed by one array
-expression; a page is one draw call through a persistent shader program and buffers
-(``gl.GLContext.draw``), read back once and box-filtered by one area resize. A flat cap is one
-fan from its apex to its rim (the rim polygon is all the coverage needs; any inscribed surface
-orders disjoint spheres correctly for occlusion), and a page whose triangles never overlap is
-drawn without the depth test.
+How a global-shutter frame is drawn (``_draw_tiles``): groups of markers of similar size
+(``_size_buckets``) share a tile size, their bucket's largest box, so an atlas page is a grid and
+every vertex of every tile is placed by one array expression; a page is one draw call through a
+persistent shader program and buffers (``gl.GLContext.draw``), read back once and box-filtered by
+one area resize. A flat cap is one fan from its apex to its rim when only spheres can occlude
+(the rim polygon is all the coverage needs, and any inscribed surface orders disjoint spheres
+correctly); with a tool body in the scene, which may cut into a sphere, it keeps two rings. A
+frame whose tiles each hold one marker and no body triangle is drawn without the depth test.
 
 A rolling shutter exposes every row over its own window: the tile is then drawn once per row it
 covers, at that row's instants, and only that row's strip of it is kept, so each row is exactly
@@ -161,7 +163,11 @@ class Renderer:
         if idx.size == 0:
             return empty, drawn
         n_rim = geometry.rim_vertices(float(radius_px[idx].max()))
-        n_rings = 1 if profile_exponent is None else 8
+        # A flat cap needs only its rim (one fan from the apex) while every occluder is another
+        # sphere: any surface inside a sphere orders disjoint spheres correctly. A body may cut
+        # into a sphere, and then the depth inside the cap decides what shows: two rings, as
+        # before.
+        n_rings = (1 if not bodies.items else 2) if profile_exponent is None else 8
         verts, rad, faces = geometry.sphere_caps(C[:, idx], r[idx], n_rim, n_rings, profile_exponent)
         rad = rad * np.asarray(spheres.brightness, float)[idx][None, :, None]
         uv = camera.project(verts)  # (n, k, V, 2)
@@ -190,7 +196,8 @@ class Renderer:
                 target[g] = k
         tiles = [(box, members, _body_triangles(camera, bodies, box), canvases[target[g]], regions[target[g]][0][:2])
                  for g, (box, members) in enumerate(jobs)]
-        self._draw_tiles(tiles, uv, verts[..., 2], rad, faces, offsets, supersampling)
+        for bucket in _size_buckets(jobs):
+            self._draw_tiles([tiles[g] for g in bucket], uv, verts[..., 2], rad, faces, offsets, supersampling)
         return SparseImage((H, W), tuple((v0, u0, c) for ((u0, v0, _, _), _), c in zip(regions, canvases)),
                            pad_px), drawn
 
@@ -421,7 +428,7 @@ class Renderer:
         # A lone marker's cap is a fan around its apex, whose triangles never overlap, and tiles
         # never overlap each other: depth only matters where a tile holds several markers or a
         # body (the same image either way; without it a page draws about 10 % faster).
-        overlaps = bool((m > 1).any() or any(j[2] for j in jobs))
+        overlaps = bool((m > 1).any() or any(any(per_instant) for j in jobs if j[2] for per_instant in j[2]))
         blocks = np.empty((total, th, tw), np.float32)
         for t0 in range(0, total, per_page):
             t1 = min(total, t0 + per_page)
@@ -464,6 +471,25 @@ class Renderer:
             a1, b1 = min(bh[g], rv0 + canvas.shape[0] - v0), min(bw[g], ru0 + canvas.shape[1] - u0)
             if a1 > a0 and b1 > b0:
                 canvas[v0 + a0 - rv0:v0 + a1 - rv0, u0 + b0 - ru0:u0 + b1 - ru0] += sums[g, a0:a1, b0:b1]
+
+
+def _size_buckets(jobs: list) -> list[list[int]]:
+    """Groups (indices into ``jobs``, each ``(box, ...)``) in buckets of similar box size, each
+    drawn as its own grid of tiles of its largest box: a group's box is at least half its
+    bucket's largest in both directions, so a near marker's big tile does not make every small
+    marker's tile as big (in area, a bucket's tiles are at most 4x their groups' boxes)."""
+    w = np.array([j[0][2] - j[0][0] + 1 for j in jobs])
+    h = np.array([j[0][3] - j[0][1] + 1 for j in jobs])
+    order = np.lexsort((-h, -w)).tolist()  # widest first
+    buckets = []
+    for g in order:
+        for b in buckets:
+            if 2 * w[g] >= b[1] and 2 * h[g] >= b[2] and h[g] <= b[2]:
+                b[0].append(g)
+                break
+        else:
+            buckets.append([[g], int(w[g]), int(h[g])])
+    return [sorted(b[0]) for b in buckets]
 
 
 def _cap_faces(faces: np.ndarray, V: int, count: int) -> np.ndarray:

@@ -104,14 +104,18 @@ class Sensor:
         """``digitise(electrons(coverage, exposure_s), rng)``, the whole sensor chain.
 
         A :class:`SparseImage` is worked on region by region where that gives the same image to
-        the bit (no background flux, regions padded for the blur, the lit part small); the dark
-        rest of the frame is then only the sparse background draw ``digitise`` makes anyway.
+        the bit (no background flux, regions padded and column-aligned for the blur, the lit
+        part small); the dark rest of the frame is then only the sparse background draw
+        ``digitise`` makes anyway. Otherwise the image is made dense first.
         """
         if isinstance(coverage, np.ndarray):
             return self.digitise(self.electrons(coverage, exposure_s), rng)
         H, W = coverage.shape
+        A = SparseImage.ALIGN_PX
+        aligned = all(u0 % A == 0 and ((u0 + b.shape[1]) % A == 0 or u0 + b.shape[1] == W)
+                      for _, u0, b in coverage.regions)
         if (self.background_flux_e_per_s > 0.0 or coverage.pad_px < self.blur_reach_px
-                or coverage.area_px > (H * W) // 4):
+                or coverage.area_px > (H * W) // 4 or (self.psf_sigma_px > 0.0 and not aligned)):
             return self.digitise(self.electrons(coverage.dense(), exposure_s), rng)
         regions = [(v0, u0, self.electrons(b, exposure_s)) for v0, u0, b in coverage.regions]
         if rng is None:

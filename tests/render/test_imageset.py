@@ -161,6 +161,29 @@ def test_an_image_write_that_fails_on_the_writer_thread_fails_the_set(tmp_path, 
     assert not [t for t in threading.enumerate() if t.name.startswith("tracksynth-png")]
 
 
+def test_the_writer_keeps_its_own_copy_and_refuses_images_after_it_is_done(tmp_path):
+    """An image changed by the caller after ``add`` is written as it was added; ``add`` or
+    ``commit`` after ``commit`` or ``abort`` is a clear error, not a silent loss."""
+    from tracksynth.render.stream import render_frames
+
+    sc = small(frames=1)
+    sf = next(iter(render_frames(sc)))
+    w = imageset.ImageSetWriter(tmp_path / "set", sc)
+    original = sf.cameras[0].image.copy()
+    w.add(sf.cameras[0])
+    sf.cameras[0].image[...] = 255
+    w.add(sf.cameras[1])
+    out = w.commit()
+    np.testing.assert_array_equal(cv2.imread(str(out / "cam0/000000.png"), cv2.IMREAD_UNCHANGED), original)
+    with pytest.raises(ImageSetError, match="already committed"):
+        w.add(sf.cameras[0])
+    w2 = imageset.ImageSetWriter(tmp_path / "other", sc)
+    w2.abort()
+    with pytest.raises(ImageSetError, match="already aborted"):
+        w2.add(sf.cameras[0])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]
+
+
 def test_markers_behind_or_outside_a_camera_are_invisible_not_a_crash(tmp_path):
     away = ToolInstance(builtin_tool("tool2"), Static(Pose(t_mm=(0.0, 0.0, -500.0))))
     aside = ToolInstance(builtin_tool("crf64"), Static(Pose((np.pi, 0, 0), (3000.0, 0.0, 1000.0))))

@@ -78,13 +78,20 @@ def test_coverage_regions_are_the_dense_coverage(renderer):
 
 
 def test_a_sparse_image_that_cannot_be_worked_sparsely_is_worked_densely():
-    """Background light, or regions not padded enough for the blur, take the dense chain."""
+    """Background light, or regions not padded or aligned for the blur, take the dense chain."""
     cov = np.zeros((64, 80), np.float32)
     cov[20:24, 30:35] = 0.5
     img = SparseImage((64, 80), ((18, 16, cov[18:26, 16:48].copy()),), pad_px=0)
     for s in (Sensor(background_flux_e_per_s=1e4), Sensor(psf_sigma_px=1.0)):
         np.testing.assert_array_equal(s.expose(img, 5e-3, np.random.default_rng(1)),
                                       s.digitise(s.electrons(cov, 5e-3), np.random.default_rng(1)))
+    # padded enough but its columns not on multiples of ALIGN_PX: the blur would differ in the
+    # last bit over the region, so it is worked densely too
+    off = SparseImage((64, 80), ((14, 21, cov[14:30, 21:45].copy()),), pad_px=6)
+    s = Sensor(psf_sigma_px=1.0)
+    for rng in (None, 1):
+        np.testing.assert_array_equal(s.expose(off, 5e-3, None if rng is None else np.random.default_rng(rng)),
+                                      s.digitise(s.electrons(cov, 5e-3), None if rng is None else np.random.default_rng(rng)))
 
 
 @pytest.mark.parametrize("sigma", [0.3, 0.5, 0.8, 1.0, 1.7, 2.5, 6.0])
@@ -247,3 +254,33 @@ def test_flat_cap_vertices_are_the_profiled_caps_vertices():
         np.testing.assert_array_equal(faces, faces0)
         d = np.linalg.norm(flat - C[..., None, :], axis=-1)
         np.testing.assert_allclose(d, np.broadcast_to(r[None, :, None], d.shape), rtol=0, atol=1e-12)
+
+
+@pytest.mark.gl
+def test_a_near_marker_does_not_make_every_tile_as_big_as_its_own(renderer, monkeypatch):
+    """Tiles are grouped by size (``_size_buckets``): far markers and one near marker give
+    separate grids, and the image is the one a single grid of the largest tile gives, to one
+    supersample of one instant in a few pixels (other atlas positions)."""
+    from tracksynth.render import renderer as rr
+
+    # boxes (w x h) 10x10, 61x59, 6x5, 32x31, 9x10: each within half its bucket's largest
+    jobs = [((0, 0, 9, 9),), ((0, 0, 60, 58),), ((0, 0, 5, 4),), ((0, 0, 31, 30),), ((0, 0, 8, 9),)]
+    assert sorted(map(sorted, rr._size_buckets(jobs))) == [[0, 2, 4], [1, 3]]
+    rng = np.random.default_rng(11)
+    far = np.column_stack([rng.uniform(-600, 0, 12), rng.uniform(-450, 450, 12), np.full(12, 2000.0)])  # left
+    near = np.array([[40.0, 30.0, 150.0]])  # right, 34 px in radius
+    X = np.concatenate([far, near])
+    C = X[None] + np.arange(8)[:, None, None] * np.array([0.3, -0.2, 0.0])
+    spheres = Spheres(C, np.full(len(X), 5.75), np.ones(len(X)))
+    calls = []
+    draw = renderer._context().draw
+    monkeypatch.setattr(renderer._ctx, "draw", lambda *a, **k: calls.append(a[4]) or draw(*a, **k))
+    bucketed, _ = renderer.coverage(CAM, spheres)
+    assert len({(w, h) for (_, _, w, h) in calls}) >= 2  # the near marker's big tiles apart
+    monkeypatch.setattr(rr, "_size_buckets", lambda jobs: [list(range(len(jobs)))])
+    calls.clear()
+    one_grid, _ = renderer.coverage(CAM, spheres)
+    assert len(calls) > 1  # a single grid of 34 px tiles needs several pages
+    diff = np.abs(bucketed - one_grid)
+    assert diff.max() <= 1.0 / (4 * 4 * 8) + 1e-6
+    assert np.count_nonzero(diff > 1e-6) <= 5
