@@ -8,8 +8,11 @@ refuses a change afterwards.
 pyrender's own off-screen path draws into a 4x multisampled RGBA8 buffer and reads back RGB and
 depth for the whole viewport. tracksynth needs point samples (its supersampling is an exact box
 filter, not MSAA), more than 8 bits of radiance, and only the used part of the atlas, so
-``_AtlasRenderer`` keeps pyrender's scene handling and shaders but gives it a single-sample
-32-bit float colour buffer and a read-back of one channel over a sub-rectangle.
+``_AtlasRenderer`` keeps pyrender's context and scene handling but gives it a single-sample
+32-bit float colour buffer and a read-back of one channel over a sub-rectangle. The renderer's
+atlas pages do not go through pyrender's scene at all: ``GLContext.draw`` fills that buffer from
+one flat-shaded triangle list with a shader program and buffers made once (the same arithmetic
+as pyrender's flat shader); ``GLContext.render`` draws a pyrender scene (the naive reference).
 """
 
 from __future__ import annotations
