@@ -135,10 +135,11 @@ class Renderer:
     def coverage_regions(self, camera: Camera, spheres: Spheres, bodies: Bodies = Bodies(), *,
                          supersampling: int = 4, profile_exponent: float | None = None, margin_px: int = 1,
                          pad_px: int = 0) -> tuple[SparseImage, np.ndarray]:
-        """``coverage`` as a :class:`~tracksynth.scene.sensor.SparseImage`: only the regions
-        around markers, each reaching ``pad_px`` beyond every tile in it (the sensor's blur
-        needs that much zero border), disjoint, and holding exactly the values the dense image
-        has there (the same additions in the same order); the rest of the image is zero."""
+        """``coverage`` as a :class:`~tracksynth.scene.sensor.SparseImage`: disjoint regions
+        around the markers, each reaching ``pad_px`` beyond every tile in it (the sensor's blur
+        needs that much zero border) with its columns on multiples of ``SparseImage.ALIGN_PX``;
+        the rest of the image is zero (``coverage`` is these regions laid on zeros). A rolling
+        shutter gives one full-frame region."""
         if np.ndim(spheres.centres_mm) == 4:
             image, drawn = self._coverage_rolling(camera, spheres, bodies, supersampling, profile_exponent, margin_px)
             return SparseImage.from_dense(image), drawn
