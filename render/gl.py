@@ -5,14 +5,16 @@ or ``PYOPENGL_PLATFORM=egl``). PyOpenGL reads ``PYOPENGL_PLATFORM`` once, at its
 so the choice must be made before anything imports OpenGL; ``select_backend`` does that and
 refuses a change afterwards.
 
-pyrender's own off-screen path draws into a 4x multisampled RGBA8 buffer and reads back RGB and
-depth for the whole viewport. tracksynth needs point samples (its supersampling is an exact box
-filter, not MSAA), more than 8 bits of radiance, and only the used part of the atlas, so
-``_AtlasRenderer`` keeps pyrender's context and scene handling but gives it a single-sample
-32-bit float colour buffer and a read-back of one channel over a sub-rectangle. The renderer's
-atlas pages do not go through pyrender's scene at all: ``GLContext.draw`` fills that buffer from
-one flat-shaded triangle list with a shader program and buffers made once (the same arithmetic
-as pyrender's flat shader); ``GLContext.render`` draws a pyrender scene (the naive reference).
+The context: OSMesa through PyOpenGL's bindings directly (importing pyrender costs a third of a
+second that a render never needs), EGL through pyrender's platform (its device selection).
+Everything is drawn into a frame buffer object with a single-sample 32-bit float colour buffer:
+tracksynth needs point samples (its supersampling is an exact box filter, not MSAA), more than 8
+bits of radiance, and only the used part of the atlas read back, where pyrender's own off-screen
+path draws into a 4x multisampled RGBA8 buffer and reads back RGB and depth for the whole
+viewport. The renderer's atlas pages go through ``GLContext.draw``: one flat-shaded triangle list
+with a shader program and buffers made once (the same arithmetic as pyrender's flat shader).
+``GLContext.render`` draws a pyrender scene (the naive reference) with ``_AtlasRenderer``,
+pyrender's renderer given the same kind of buffer and a partial read-back.
 """
 
 from __future__ import annotations
@@ -72,6 +74,26 @@ def select_backend(name: str | None = None) -> str:
     return name
 
 
+def _float_framebuffer(width: int, height: int) -> tuple[int, int, int]:
+    """A frame buffer object with a single-sample R32F colour and a 24-bit depth render buffer,
+    left bound for drawing: (frame buffer, colour, depth) names."""
+    from OpenGL import GL
+
+    colour, depth = GL.glGenRenderbuffers(2)
+    GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, colour)
+    GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_R32F, width, height)
+    GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, depth)
+    GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, width, height)
+    fb = GL.glGenFramebuffers(1)
+    GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+    GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, colour)
+    GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, depth)
+    status = GL.glCheckFramebufferStatus(GL.GL_DRAW_FRAMEBUFFER)
+    if status != GL.GL_FRAMEBUFFER_COMPLETE:
+        raise GLError(f"the OpenGL driver cannot render to a float colour buffer (status {status})")
+    return fb, colour, depth
+
+
 def _renderer_class():
     from OpenGL import GL
     from pyrender.renderer import Renderer
@@ -86,20 +108,7 @@ def _renderer_class():
             if self._main_fb is not None and dims != self._main_fb_dims:
                 self._delete_main_framebuffer()
             if self._main_fb is None:
-                self._main_cb, self._main_db = GL.glGenRenderbuffers(2)
-                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb)
-                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_R32F, *dims)
-                GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db)
-                GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, *dims)
-                self._main_fb = GL.glGenFramebuffers(1)
-                GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
-                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0,
-                                             GL.GL_RENDERBUFFER, self._main_cb)
-                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT,
-                                             GL.GL_RENDERBUFFER, self._main_db)
-                status = GL.glCheckFramebufferStatus(GL.GL_DRAW_FRAMEBUFFER)
-                if status != GL.GL_FRAMEBUFFER_COMPLETE:
-                    raise GLError(f"the OpenGL driver cannot render to a float colour buffer (status {status})")
+                self._main_fb, self._main_cb, self._main_db = _float_framebuffer(*dims)
                 # pyrender draws into "_ms" and resolves it into the main buffer: point both at one
                 # single-sample buffer so nothing is multisampled and the blit is never needed.
                 self._main_fb_ms, self._main_cb_ms, self._main_db_ms = self._main_fb, self._main_cb, self._main_db
@@ -149,27 +158,79 @@ void main()
 """
 
 
+class _OSMesa:
+    """An OSMesa context through PyOpenGL's own bindings, the calls pyrender's OSMesa platform
+    makes (a core-profile 3.3 context with a 24-bit depth buffer), without importing pyrender:
+    that package's ``__init__`` loads trimesh, networkx and its viewer, a third of a second that
+    a render which never draws a pyrender scene does not need. Everything is drawn into frame
+    buffer objects, so the context's own buffer is one pixel."""
+
+    def __init__(self):
+        from OpenGL import arrays
+        from OpenGL.osmesa import (OSMESA_CONTEXT_MAJOR_VERSION, OSMESA_CONTEXT_MINOR_VERSION,
+                                   OSMESA_CORE_PROFILE, OSMESA_DEPTH_BITS, OSMESA_FORMAT, OSMESA_PROFILE,
+                                   OSMESA_RGBA, OSMesaCreateContextAttribs)
+
+        attrs = arrays.GLintArray.asArray([OSMESA_FORMAT, OSMESA_RGBA, OSMESA_DEPTH_BITS, 24,
+                                           OSMESA_PROFILE, OSMESA_CORE_PROFILE,
+                                           OSMESA_CONTEXT_MAJOR_VERSION, 3, OSMESA_CONTEXT_MINOR_VERSION, 3, 0])
+        self._context = OSMesaCreateContextAttribs(attrs, None)
+        if not self._context:
+            raise GLError("cannot start OpenGL with backend 'osmesa' (OSMesa made no 3.3 core context); "
+                          + _INSTALL_HINT["osmesa"])
+        self._buffer = arrays.GLubyteArray.zeros((1, 1, 4))
+
+    def make_current(self):
+        from OpenGL import GL
+        from OpenGL.osmesa import OSMesaMakeCurrent
+
+        if not OSMesaMakeCurrent(self._context, self._buffer, GL.GL_UNSIGNED_BYTE, 1, 1):
+            raise GLError("cannot make the OSMesa context current")
+
+    def make_uncurrent(self):
+        pass
+
+    def delete_context(self):
+        from OpenGL.osmesa import OSMesaDestroyContext
+
+        if self._context is not None:
+            OSMesaDestroyContext(self._context)
+        self._context = self._buffer = None
+
+
+def _platform(backend: str, width: int, height: int):
+    """A current OpenGL context of ``backend``: OSMesa directly, EGL through pyrender's platform
+    (its device and display selection; the GPU path, where start-up matters least)."""
+    if backend == "osmesa":
+        platform = _OSMesa()
+    else:
+        from pyrender.platforms.egl import EGLPlatform
+
+        platform = EGLPlatform(width, height)
+        platform.init_context()
+    platform.make_current()
+    return platform
+
+
 class GLContext:
     """An off-screen OpenGL context of a fixed size with tracksynth's renderer, reused for every
     frame of a process (creating one costs far more than a frame).
 
-    pyrender makes the context (its OSMesa and EGL platforms) and draws scenes (``render``, the
-    naive reference's path). The renderer's atlas pages, one flat-shaded indexed triangle list
-    each, go through ``draw``: one shader program, vertex array and set of buffers made once and
-    refilled per page, so a page costs a buffer upload, one draw call and a read-back instead of
-    a new pyrender primitive, its vertex array and a scene traversal.
+    The renderer's atlas pages, one flat-shaded indexed triangle list each, go through ``draw``:
+    one frame buffer (single-sample 32-bit float colour, 24-bit depth), shader program, vertex
+    array and set of buffers made once and refilled per page, so a page costs a buffer upload,
+    one draw call and a read-back. ``render`` draws a pyrender scene (the naive reference's
+    path) with pyrender's renderer, made on first use, in the same context.
     """
 
     def __init__(self, width: int, height: int, backend: str | None = None):
         self.backend = select_backend(backend)
         self.width, self.height = int(width), int(height)
         self._program = None
+        self._scene_renderer = None
+        self._read_buffer = None
         try:
-            import pyrender
-
-            self._offscreen = pyrender.OffscreenRenderer(self.width, self.height)
-            self._offscreen._renderer.delete()
-            self._offscreen._renderer = _renderer_class()(self.width, self.height)
+            self._platform = _platform(self.backend, self.width, self.height)
         except GLError:
             raise
         except Exception as exc:  # the platform libraries raise many kinds of errors
@@ -182,13 +243,14 @@ class GLContext:
         top, width, height), rows top to bottom."""
         from pyrender.constants import RenderFlags
 
-        off = self._offscreen
-        r = off._renderer
+        self._platform.make_current()
+        if self._scene_renderer is None:
+            self._scene_renderer = _renderer_class()(self.width, self.height)
+        r = self._scene_renderer
         r.read_rect = tuple(int(v) for v in read_rect)
         # OFFSCREEN always: pyrender would draw OSMesa frames into the 8-bit window buffer
         # (its OSMesa platform reports no framebuffer objects, though Mesa has them).
         flags = RenderFlags.FLAT | RenderFlags.SKIP_CULL_FACES | RenderFlags.OFFSCREEN
-        off._platform.make_current()
         try:
             from OpenGL import GL
 
@@ -199,14 +261,13 @@ class GLContext:
             GL.glScissor(x, self.height - y - h, w, h)
             return r.render(scene, flags)[0]
         finally:
-            off._platform.make_uncurrent()
+            self._platform.make_uncurrent()
 
     def _setup_draw(self):
         from OpenGL import GL
         from OpenGL.GL import shaders
 
-        r = self._offscreen._renderer
-        r._configure_main_framebuffer()
+        self._fb, self._colour, self._depth = _float_framebuffer(self.width, self.height)
         self._vao = GL.glGenVertexArrays(1)
         GL.glBindVertexArray(self._vao)
         self._program = shaders.compileProgram(shaders.compileShader(_ATLAS_VERT, GL.GL_VERTEX_SHADER),
@@ -233,13 +294,11 @@ class GLContext:
         """
         from OpenGL import GL
 
-        off = self._offscreen
-        off._platform.make_current()
+        self._platform.make_current()
         if self._program is None:
             self._setup_draw()
         x, y, w, h = (int(v) for v in read_rect)
-        r = off._renderer
-        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, r._main_fb)
+        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, self._fb)
         GL.glViewport(0, 0, self.width, self.height)
         GL.glEnable(GL.GL_SCISSOR_TEST)
         GL.glScissor(x, self.height - y - h, w, h)
@@ -269,10 +328,10 @@ class GLContext:
         GL.glBufferData(GL.GL_ARRAY_BUFFER, rad.nbytes, rad, GL.GL_STREAM_DRAW)
         GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, idx.nbytes, idx, GL.GL_STREAM_DRAW)
         GL.glDrawElements(GL.GL_TRIANGLES, idx.size, GL.GL_UNSIGNED_INT, None)
-        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, r._main_fb)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._fb)
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
         if bottom_up:
-            if getattr(self, "_read_buffer", None) is None or self._read_buffer.size < w * h:
+            if self._read_buffer is None or self._read_buffer.size < w * h:
                 self._read_buffer = np.empty(w * h, np.float32)
             out = self._read_buffer[:w * h].reshape(h, w)
         else:
@@ -281,20 +340,23 @@ class GLContext:
         return out if bottom_up else out[::-1]
 
     def close(self):
-        if getattr(self, "_offscreen", None) is not None:
-            if self._program is not None:
-                from OpenGL import GL
+        """Delete the GL objects and the context (safe to call twice). What pyrender's
+        ``OffscreenRenderer.delete`` does, less its ``gc.collect()`` (40 ms a close, and nothing
+        of ours waits on a cycle)."""
+        if getattr(self, "_platform", None) is None:
+            return
+        from OpenGL import GL
 
-                self._offscreen._platform.make_current()
-                GL.glDeleteProgram(self._program)
-                GL.glDeleteBuffers(3, self._buffers)
-                GL.glDeleteVertexArrays(1, [self._vao])
-                self._program = None
-            # What OffscreenRenderer.delete does, less its gc.collect() (40 ms a close, and
-            # nothing of ours waits on a cycle): the renderer's GL objects, then the context.
-            off = self._offscreen
-            off._platform.make_current()
-            off._renderer.delete()
-            off._platform.delete_context()
-            off._renderer = off._platform = None
-            self._offscreen = None
+        self._platform.make_current()
+        if self._program is not None:
+            GL.glDeleteProgram(self._program)
+            GL.glDeleteBuffers(3, self._buffers)
+            GL.glDeleteVertexArrays(1, [self._vao])
+            GL.glDeleteFramebuffers(1, [self._fb])
+            GL.glDeleteRenderbuffers(2, [self._colour, self._depth])
+            self._program = None
+        if self._scene_renderer is not None:
+            self._scene_renderer.delete()
+            self._scene_renderer = None
+        self._platform.delete_context()
+        self._platform = None
