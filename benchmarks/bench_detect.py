@@ -94,20 +94,20 @@ def profile(frames) -> None:
     """Per-step cost of detect_blobs with the default parameters, microseconds per frame."""
     from tracksynth.detect._components import measure
     from tracksynth.detect._image import background
-    from tracksynth.detect._prescan import candidate_boxes, pack
+    from tracksynth.detect._prescan import candidate_boxes, chunk_max, pack
     from tracksynth.detect.merged import axis_ratio, continuous_covariance
 
-    steps = {k: 0.0 for k in ("background", "row max", "boxes", "pack", "label + sums", "shape", "total")}
+    steps = {k: 0.0 for k in ("chunk max", "background", "boxes", "pack", "label + sums", "shape", "total")}
     n = 0
     for _ in range(5):
         for img in frames:
             t = [time.perf_counter()]
+            chunks = chunk_max(img)
+            t.append(time.perf_counter())
             dark, sigma = background(img)
+            level = max(dark + 0.25 * (float(chunks.max()) - dark), dark + 6.0 * sigma)
             t.append(time.perf_counter())
-            rm = img.max(axis=1)
-            level = max(dark + 0.25 * (float(rm.max()) - dark), dark + 6.0 * sigma)
-            t.append(time.perf_counter())
-            boxes = candidate_boxes(img, level, rm)
+            boxes = candidate_boxes(img, level, chunks)
             t.append(time.perf_counter())
             m = pack(img, boxes)
             t.append(time.perf_counter())

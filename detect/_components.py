@@ -56,62 +56,80 @@ def _binary(img: np.ndarray, level: float) -> np.ndarray:
     return (img > level).view(np.uint8)
 
 
+def _ring_labels(lab_img: np.ndarray, n: int) -> np.ndarray:
+    """Each blob's label on its pixels and on the ring of pixels 8-adjacent to them, 0 elsewhere
+    and on ring pixels next to two blobs (giving such a pixel to one would make the result depend
+    on the label order, and so on how the frame was packed)."""
+    import cv2
+
+    if n < 65535:
+        # The largest label around a pixel (dilation) and the smallest but one (erosion of
+        # label - 1, where unlabelled pixels wrap to 65535 and so never win) differ by one
+        # exactly when one blob is around it: its own pixels and its exclusive ring.
+        small = lab_img.astype(np.uint16)
+        hi = cv2.dilate(small, _KERNEL)
+        lo = cv2.erode(small - np.uint16(1), _KERNEL)
+        return np.where(hi - np.uint16(1) == lo, hi, np.uint16(0))
+    # cv2.dilate has no 32-bit integer path; float32 holds labels exactly up to 2**24.
+    small = lab_img.astype(np.float32)
+    ring_max = cv2.dilate(small, _KERNEL)
+    ring_min = cv2.erode(np.where(lab_img > 0, small, np.float32(2 ** 24)), _KERNEL)
+    ring = np.where(ring_max == ring_min, ring_max, 0).astype(np.int32)
+    return np.where(lab_img > 0, lab_img, ring)
+
+
 def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
     import cv2  # here, not at the top: `import tracksynth.detect` (the CLI's --help) needs no OpenCV
 
     img = mosaic.image
     binary = _binary(img, level)
-    if mosaic.valid is not None:
+    # The mosaic's padding is zero: below a non-negative level it is never a blob pixel, and only
+    # a blob at the image's border can put ring pixels into it.
+    guard = not mosaic.whole and (mosaic.edge or level < 0)
+    if guard:
         binary = binary & mosaic.valid.view(np.uint8)
     n, lab_img, stats, cents = cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
-    # cv2.dilate has no 32-bit integer path; float32 holds labels exactly up to 2**24.
-    small = lab_img.astype(np.uint16) if n < 65535 else lab_img.astype(np.float32)
-    big = 65535 if n < 65535 else 2 ** 24
-    ring_max = cv2.dilate(small, _KERNEL)
-    ring_min = cv2.erode(np.where(lab_img > 0, small, small.dtype.type(big)), _KERNEL)
-    # A ring pixel next to two blobs belongs to neither: giving it to one would make the result
-    # depend on the label order (and so on how the frame was packed).
-    ring = np.where(ring_max == ring_min, ring_max, 0).astype(np.int32)
-    labels = np.where(lab_img > 0, lab_img, ring)
-    if mosaic.valid is not None:
+    labels = _ring_labels(lab_img, n)
+    if guard:
         labels[~mosaic.valid] = 0
 
     stats = stats[1:]
     mx, my = stats[:, 0].astype(np.int64), stats[:, 1].astype(np.int64)
-    x0 = mx + mosaic.x_off[mx]
-    y0 = my + mosaic.y_off[mx]
+    box = mosaic.box_of(mx)
+    ox = mosaic.x0[box] - mosaic.starts[box]  # mosaic -> image, per blob
+    oy = mosaic.y0[box]
+    x0, y0 = mx + ox, my + oy
     bbox = np.stack([x0, y0, stats[:, 2], stats[:, 3]], axis=-1).astype(np.int64)
-    u_b = cents[1:, 0] + mosaic.x_off[mx]
-    v_b = cents[1:, 1] + mosaic.y_off[mx]
 
     flat = labels.ravel()
     idx = np.flatnonzero(flat)
-    lab = flat[idx]
+    lab = flat[idx].astype(np.intp)
     wm = img.shape[1]
     rows, cols = np.divmod(idx, wm)
-    gx, gy = cols + mosaic.x_off[cols], rows + mosaic.y_off[cols]
     if mosaic.shared:
         # Boxes one pixel apart share that pixel as ring: it touches two blobs, so, as within a
         # box, it belongs to neither (this keeps the result independent of the packing).
+        gx, gy = cols + mosaic.x_off[cols], rows + mosaic.y_off[cols]
         g = gy * (int(gx.max()) + 1) + gx
         _, inv, cnt = np.unique(g, return_inverse=True, return_counts=True)
         single = cnt[inv] == 1
         if not single.all():
             flat[idx[~single]] = 0  # the per-blob fits read the same pixels
-            idx, lab, rows, cols, gx, gy = idx[single], lab[single], rows[single], cols[single], gx[single], gy[single]
-    # Offsets from each blob's own bbox corner keep the second moments free of cancellation.
-    dx = (gx - x0[lab - 1]).astype(np.float64)
-    dy = (gy - y0[lab - 1]).astype(np.float64)
+            idx, lab, rows, cols = idx[single], lab[single], rows[single], cols[single]
+    # Offsets from each blob's own bbox corner keep the second moments free of cancellation; a
+    # blob and its ring are in one box, so mosaic offsets are image offsets.
+    dx = (cols - mx[lab - 1]).astype(np.float64)
+    dy = (rows - my[lab - 1]).astype(np.float64)
     val = img.ravel()[idx].astype(np.float64)
     w = val - dark
-    nb = n
-    s0 = np.bincount(lab, w, nb)[1:]
-    sx = np.bincount(lab, w * dx, nb)[1:]
-    sy = np.bincount(lab, w * dy, nb)[1:]
-    sxx = np.bincount(lab, w * dx * dx, nb)[1:]
-    syy = np.bincount(lab, w * dy * dy, nb)[1:]
-    sxy = np.bincount(lab, w * dx * dy, nb)[1:]
-    peak = np.full(nb, -np.inf)
+    wx, wy = w * dx, w * dy
+    s0 = np.bincount(lab, w, n)[1:]
+    sx = np.bincount(lab, wx, n)[1:]
+    sy = np.bincount(lab, wy, n)[1:]
+    sxx = np.bincount(lab, wx * dx, n)[1:]
+    syy = np.bincount(lab, wy * dy, n)[1:]
+    sxy = np.bincount(lab, wx * dy, n)[1:]
+    peak = np.full(n, -np.inf)
     np.maximum.at(peak, lab, val)
     with np.errstate(invalid="ignore", divide="ignore"):
         mu, mv = sx / s0, sy / s0
@@ -120,4 +138,4 @@ def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
         cxy = sxy / s0 - mu * mv
     return Components(area=stats[:, 4].astype(np.int64), bbox=bbox, mosaic_xy=np.stack([mx, my], axis=-1),
                       peak=peak[1:], flux=s0, u_w=x0 + mu, v_w=y0 + mv, cxx=cxx, cyy=cyy, cxy=cxy,
-                      u_b=u_b, v_b=v_b, labels=labels)
+                      u_b=cents[1:, 0] + ox, v_b=cents[1:, 1] + oy, labels=labels)

@@ -4,7 +4,7 @@ Steps, for one grayscale image:
 
 1. background: the dark level (given, or the median of a sparse grid) and the noise;
 2. level: relative to the frame's peak above the dark level, or absolute, in DN;
-3. candidate boxes from row and column maxima, packed into a mosaic and labelled once
+3. candidate boxes from chunk, row and column maxima, packed into a mosaic and labelled once
    (8-connectivity), so the cost follows the lit pixels rather than the frame size;
 4. per-label sums (``np.bincount``): area, peak, flux and the intensity-weighted first and second
    moments over each blob and a one-pixel ring around it, dark level subtracted;
@@ -23,7 +23,7 @@ from tracksynth.scene import Camera
 from . import centroid as _centroid
 from ._components import Components, measure
 from ._image import as_image, background
-from ._prescan import candidate_boxes, pack
+from ._prescan import candidate_boxes, chunk_max, pack
 from .blobs import BlobFlag, Blobs
 from .errors import DetectError
 from .merged import axis_ratio, continuous_covariance, expected_covariance, merged_threshold
@@ -95,13 +95,14 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
     if img.size == 0:
         return Blobs.empty()
 
+    # The one pass over the whole frame first: the sparse background grid then reads it warm.
+    chunks = chunk_max(img)
     need_noise = p.threshold_mode == "relative" and p.min_snr > 0
     if p.dark_level_dn is None or need_noise:
         est_dark, sigma = background(img)
     dark = est_dark if p.dark_level_dn is None else float(p.dark_level_dn)
-    row_max = img.max(axis=1)
     if p.threshold_mode == "relative":
-        top = float(row_max.max())
+        top = float(chunks.max())
         level = dark + p.threshold * (top - dark)
         if need_noise:
             level = max(level, dark + p.min_snr * sigma)
@@ -110,7 +111,7 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
     else:
         level = float(p.threshold)
 
-    boxes = candidate_boxes(img, level, row_max)
+    boxes = candidate_boxes(img, level, chunks)
     if boxes.shape[0] == 0:
         return Blobs.empty(dark, level)
     mosaic = pack(img, boxes)
