@@ -92,6 +92,19 @@ def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
     labels = _ring_labels(lab_img, n)
     if guard:
         labels[~mosaic.valid] = 0
+    if mosaic.shared and mosaic.overlaps is not None:
+        # Boxes one pixel apart share that pixel as ring: it touches two blobs, so, as within a
+        # box, it belongs to neither (this keeps the result independent of the packing). Only
+        # the pixels both boxes hold can be labelled twice. All pairs are tested before any is
+        # cleared: a corner pixel can be in up to four boxes.
+        twice = []
+        for i, j, ya, yb, xa, xb in mosaic.overlaps:
+            li = labels[mosaic.copies(i, ya, yb, xa, xb)]
+            lj = labels[mosaic.copies(j, ya, yb, xa, xb)]
+            twice.append((li, lj, (li > 0) & (lj > 0)))
+        for li, lj, t in twice:
+            li[t] = 0
+            lj[t] = 0
 
     stats = stats[1:]
     mx, my = stats[:, 0].astype(np.int64), stats[:, 1].astype(np.int64)
@@ -99,16 +112,17 @@ def measure(mosaic: Mosaic, level: float, dark: float) -> Components:
     ox = mosaic.x0[box] - mosaic.starts[box]  # mosaic -> image, per blob
     oy = mosaic.y0[box]
     x0, y0 = mx + ox, my + oy
-    bbox = np.stack([x0, y0, stats[:, 2], stats[:, 3]], axis=-1).astype(np.int64)
+    bbox = stats[:, :4].astype(np.int64)
+    bbox[:, 0] += ox
+    bbox[:, 1] += oy
 
     flat = labels.ravel()
     idx = np.flatnonzero(flat)
     lab = flat[idx].astype(np.intp)
     wm = img.shape[1]
     rows, cols = np.divmod(idx, wm)
-    if mosaic.shared:
-        # Boxes one pixel apart share that pixel as ring: it touches two blobs, so, as within a
-        # box, it belongs to neither (this keeps the result independent of the packing).
+    if mosaic.shared and mosaic.overlaps is None:
+        # Too many boxes to pair: find the image pixels labelled more than once directly.
         gx, gy = cols + mosaic.x_off[cols], rows + mosaic.y_off[cols]
         g = gy * (int(gx.max()) + 1) + gx
         _, inv, cnt = np.unique(g, return_inverse=True, return_counts=True)

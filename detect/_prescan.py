@@ -34,8 +34,10 @@ class Mosaic:
     mosaic columns ``starts[k]`` to ``starts[k] + widths[k]`` and rows ``0`` to ``heights[k]``,
     and is the image's rows ``y0[k]:`` and columns ``x0[k]:``; ``shared`` says whether two grown
     boxes overlap (then an image pixel can appear twice in the mosaic, as the ring of blobs one
-    pixel apart in different boxes); ``edge`` whether a box reaches the image's border, where a
-    blob's ring can leave its box (into padding, which ``valid`` masks).
+    pixel apart in different boxes), and ``overlaps`` lists them as ``(i, j, y0, y1, x0, x1)``
+    (box indices and the image rectangle both hold; None when there were too many boxes to
+    pair); ``edge`` whether a box reaches the image's border, where a blob's ring can leave its
+    box (into padding, which ``valid`` masks).
     """
 
     image: np.ndarray
@@ -47,6 +49,12 @@ class Mosaic:
     x0: np.ndarray
     shared: bool = False
     edge: bool = False
+    overlaps: list | None = None
+
+    def copies(self, i: int, y0: int, y1: int, x0: int, x1: int) -> tuple[slice, slice]:
+        """The mosaic rows and columns of box ``i`` that hold the image rectangle given."""
+        r, c = int(self.y0[i]), int(self.starts[i] - self.x0[i])
+        return slice(y0 - r, y1 - r), slice(x0 + c, x1 + c)
 
     def box_of(self, mosaic_x: np.ndarray) -> np.ndarray:
         """Index of the box that holds each mosaic column (a padding column: the box before)."""
@@ -151,17 +159,22 @@ def pack(image: np.ndarray, boxes: np.ndarray) -> Mosaic:
         return Mosaic(image, True, z, np.array([w]), np.array([h]), z, z)
     k = boxes.shape[0]
     if k == 1:
-        shared = False
+        overlaps = []
     elif k > 256:
-        shared = True  # not worth the pairwise test
+        overlaps = None  # not worth the pairwise test
     else:
         inter = ((y0[:, None] < y1[None, :]) & (y0[None, :] < y1[:, None])
                  & (x0[:, None] < x1[None, :]) & (x0[None, :] < x1[:, None]))
-        shared = int(inter.sum()) > k  # more than each box with itself
+        overlaps = []
+        if int(inter.sum()) > k:  # more than each box with itself
+            b = boxes.tolist()
+            for i, j in zip(*np.nonzero(np.triu(inter, 1))):
+                (a0, a1, a2, a3), (b0, b1, b2, b3) = b[i], b[j]
+                overlaps.append((int(i), int(j), max(a0, b0), min(a1, b1), max(a2, b2), min(a3, b3)))
     ends = np.cumsum(widths + 1)
     starts = ends - (widths + 1)
     mosaic = np.zeros((int(heights.max()), int(ends[-1] - 1)), image.dtype)
     for (y0_, y1_, x0_, x1_), c in zip(boxes.tolist(), starts.tolist()):
         mosaic[: y1_ - y0_, c:c + x1_ - x0_] = image[y0_:y1_, x0_:x1_]
     edge = bool(y0.min() == 0 or x0.min() == 0 or y1.max() == h or x1.max() == w)
-    return Mosaic(mosaic, False, starts, widths, heights, y0, x0, shared, edge)
+    return Mosaic(mosaic, False, starts, widths, heights, y0, x0, overlaps != [], edge, overlaps)

@@ -26,7 +26,7 @@ from ._image import as_image, background
 from ._prescan import candidate_boxes, chunk_max, pack
 from .blobs import BlobFlag, Blobs
 from .errors import DetectError
-from .merged import axis_ratio, continuous_covariance, expected_covariance, merged_threshold
+from .merged import axis_ratio, continuous_covariance, expected_covariance, shape_measures
 from .params import DetectorParams
 from .sphere import correct_sphere_bias
 
@@ -101,8 +101,8 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
     if p.dark_level_dn is None or need_noise:
         est_dark, sigma = background(img)
     dark = est_dark if p.dark_level_dn is None else float(p.dark_level_dn)
+    top = float(chunks.max())
     if p.threshold_mode == "relative":
-        top = float(chunks.max())
         level = dark + p.threshold * (top - dark)
         if need_noise:
             level = max(level, dark + p.min_snr * sigma)
@@ -120,55 +120,67 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
         return Blobs.empty(dark, level)
 
     cov = continuous_covariance(comp.cxx, comp.cyy, comp.cxy)
-    circ = axis_ratio(cov)
-    keep = ((comp.area >= p.min_area_px) & (comp.area <= p.max_area_px) & (comp.peak >= p.min_peak_dn)
-            & (comp.flux > 0) & (circ >= p.min_circularity))
+    # circularity; a filled ellipse of moment covariance S has area 4 pi sqrt(det S): the
+    # silhouette's area, robust to saturation and to the threshold (the pixel count is neither).
+    circ, moment_area, deficit = shape_measures(cov)
+    keep = (comp.area >= p.min_area_px) & (comp.area <= p.max_area_px) & (comp.flux > 0)
+    if p.min_circularity > 0:
+        keep &= circ >= p.min_circularity
+    if p.min_peak_dn > 0 or img.dtype.kind != "u":
+        keep &= comp.peak >= p.min_peak_dn
 
     flags = np.zeros(len(comp), np.uint16)
     h, w = img.shape
     m = p.border_margin_px
-    x0, y0, bw, bh = comp.bbox.T
-    border = (x0 <= m) | (y0 <= m) | (x0 + bw - 1 >= w - 1 - m) | (y0 + bh - 1 >= h - 1 - m)
-    if p.border == "reject":
-        keep &= ~border
-    flags[border] |= np.uint16(BlobFlag.BORDER)
+    # Only a box at the image's edge can hold a blob that reaches it.
+    if m > 0 or mosaic.whole or mosaic.edge:
+        x0, y0, bw, bh = comp.bbox.T
+        border = (x0 <= m) | (y0 <= m) | (x0 + bw - 1 >= w - 1 - m) | (y0 + bh - 1 >= h - 1 - m)
+        if p.border == "reject":
+            keep &= ~border
+        flags[border] |= np.uint16(BlobFlag.BORDER)
     sat = p.saturation_dn
     if sat is None and img.dtype.kind == "u":
         sat = float(np.iinfo(img.dtype).max)
-    if sat is not None:
+    if sat is not None and top >= sat:
         flags[comp.peak >= sat] |= np.uint16(BlobFlag.SATURATED)
 
-    sel = np.flatnonzero(keep)
-    if sel.size == 0:
-        return Blobs.empty(dark, level)
-    cov, circ, flags = cov[sel], circ[sel], flags[sel]
-    u_w, v_w = comp.u_w[sel], comp.v_w[sel]
-    # A filled ellipse of moment covariance S has area 4 pi sqrt(det S): the silhouette's area,
-    # robust to saturation and to the threshold (the pixel count is neither).
-    moment_area = 4.0 * np.pi * np.sqrt(cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0])
+    if keep.all():
+        sel = slice(None)
+        comp_area, peak, flux, bbox = comp.area, comp.peak, comp.flux, comp.bbox
+    else:
+        sel = np.flatnonzero(keep)
+        if sel.size == 0:
+            return Blobs.empty(dark, level)
+        cov, circ, flags, moment_area, deficit = cov[sel], circ[sel], flags[sel], moment_area[sel], deficit[sel]
+        comp_area, peak, flux, bbox = comp.area[sel], comp.peak[sel], comp.flux[sel], comp.bbox[sel]
     if camera is not None:
-        ratio = axis_ratio(cov, expected_covariance(np.stack([u_w, v_w], -1), camera, moment_area))
+        uv_w = np.stack([comp.u_w[sel], comp.v_w[sel]], -1)
+        ratio = axis_ratio(cov, expected_covariance(uv_w, camera, moment_area))
     else:
         ratio = circ
-    flags[ratio < merged_threshold(p.merged_axis_ratio, cov)] |= np.uint16(BlobFlag.MERGED)
+    flags[ratio < p.merged_axis_ratio - deficit] |= np.uint16(BlobFlag.MERGED)
 
     u, v, flags = _centroids(p, img, mosaic, comp, sel, dark, flags)
     if p.bias_correction:
         uv, ok = correct_sphere_bias(np.stack([u, v], -1), camera, area_px=moment_area)
         u, v = uv[:, 0], uv[:, 1]
         flags[~ok] |= np.uint16(BlobFlag.NOT_CORRECTED)
-    return Blobs(u_px=u, v_px=v, area_px=comp.area[sel], peak=comp.peak[sel], flux_dn=comp.flux[sel],
-                 circularity=circ, axis_ratio=ratio, bbox_px=comp.bbox[sel], flags=flags,
+    return Blobs(u_px=u, v_px=v, area_px=comp_area, peak=peak, flux_dn=flux,
+                 circularity=circ, axis_ratio=ratio, bbox_px=bbox, flags=flags,
                  dark_level_dn=dark, level_dn=level)
 
 
 def _centroids(p: DetectorParams, img: np.ndarray, mosaic, comp: Components, sel: np.ndarray, dark: float,
                flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    u_w, v_w = comp.u_w[sel].copy(), comp.v_w[sel].copy()
+    # (Blobs copies its columns, so views are fine here.)
+    u_w, v_w = comp.u_w[sel], comp.v_w[sel]
     if p.centroider == "weighted":
         return u_w, v_w, flags
     if p.centroider == "binary":
-        return comp.u_b[sel].copy(), comp.v_b[sel].copy(), flags
+        return comp.u_b[sel], comp.v_b[sel], flags
+    if isinstance(sel, slice):
+        sel = np.arange(len(comp))
     # Per-blob fits on the mosaic patch of the blob's pixels and ring; pixels of other blobs in
     # the patch are set to the dark level so that they neither pull the fit nor add contours.
     u, v = u_w.copy(), v_w.copy()

@@ -83,6 +83,23 @@ def axis_ratio(cov: np.ndarray, expected: np.ndarray | None = None) -> np.ndarra
         return np.sqrt(np.clip(lo / hi, 0.0, 1.0))
 
 
+def shape_measures(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N,) each: the axis ratio (:func:`axis_ratio` without ``expected``), the filled-ellipse
+    area ``4 pi sqrt(det cov)``, and the :func:`merged_threshold` deficit ``SAMPLING_DEFICIT /
+    b^2``, from one set of eigenvalues (the same arithmetic as those functions, to the bit)."""
+    c00, c01, c11 = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
+    tr = c00 + c11
+    det = c00 * c11 - c01 * c01
+    half = tr / 2.0
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    lo = half - disc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.sqrt(np.clip(lo / (half + disc), 0.0, 1.0))
+        area = 4.0 * np.pi * np.sqrt(det)
+    deficit = SAMPLING_DEFICIT / (4.0 * np.maximum(lo, _MIN_VARIANCE))
+    return ratio, area, deficit
+
+
 def merged_threshold(axis_ratio_threshold: float, cov: np.ndarray) -> np.ndarray:
     """(N,) per-blob threshold: ``axis_ratio_threshold`` lowered by the sampling deficit a single
     disc of the blob's minor semi-axis ``b = 2 sqrt(lambda_min)`` can show, ``SAMPLING_DEFICIT / b^2``

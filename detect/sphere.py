@@ -143,15 +143,15 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
     """
     pe = np.asarray(centre_xy, dtype=float)
     an = np.asarray(area_n, dtype=float) / np.pi
-    rho_e2 = (pe * pe).sum(-1)
+    rho_e2 = pe[..., 0] * pe[..., 0] + pe[..., 1] * pe[..., 1]
     with np.errstate(invalid="ignore", divide="ignore"):
         # Start from the expansion for small t^2: the solution is t1 / (1 + k t1) + O(t^6), with
         # t1 = an / sqrt(1 + rho^2) the solution as t^2 -> 0 and k = (2 + rho^2) / (2 (1 + rho^2));
         # then the contraction (factor ~1.5 t^2) to convergence: a step or two for markers.
-        t1 = an / np.sqrt(1.0 + rho_e2)
-        t2 = np.broadcast_to(t1 / (1.0 + t1 * (2.0 + rho_e2) / (2.0 * (1.0 + rho_e2))),
-                             np.broadcast_shapes(an.shape, rho_e2.shape))
-        done = not (t2 != 0).any()
+        one_rho = 1.0 + rho_e2
+        t1 = an / np.sqrt(one_rho)
+        t2 = t1 / (1.0 + t1 * (2.0 + rho_e2) / (2.0 * one_rho))
+        done = not np.any(t2)
         for _ in range(iterations - 1):
             if done:
                 break
@@ -161,8 +161,9 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
             t2 = new
         one = 1.0 - t2
         resid = t2 * np.sqrt(1.0 + rho_e2 * one * one - t2) / one ** 1.5 - an
-        bad = ~(np.isfinite(t2) & (t2 >= 0) & (t2 < 0.5) & (np.abs(resid) <= 1e-9 * np.maximum(an, 1e-300)))
-    return np.where(bad | ~(an >= 0), np.nan, t2)
+        ok = (t2 >= 0) & (t2 < 0.5) & (np.abs(resid) <= 1e-9 * np.maximum(an, 1e-300)) & (an >= 0)
+    # (NaN fails every comparison, so a NaN t^2, residual or area is never ok.)
+    return np.where(ok, t2, np.nan)
 
 
 def _jacobian(camera: Camera, xy: np.ndarray) -> np.ndarray:

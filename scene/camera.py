@@ -62,7 +62,8 @@ class Camera:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.D != 0.0))
+        """Whether any distortion coefficient is non-zero (plain Python: it is asked per call)."""
+        return self.k1 != 0.0 or self.k2 != 0.0 or self.p1 != 0.0 or self.p2 != 0.0 or self.k3 != 0.0
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
         """Apply the distortion model to normalised coordinates ``xy`` (..., 2) -> (..., 2)."""

@@ -85,3 +85,33 @@ def test_dense_frames_fall_back_to_whole_frame_labelling():
     assert m.whole and m.image is img
     p = DetectorParams(min_area_px=1, border="flag", min_circularity=0.0, threshold=100.0, threshold_mode="dn")
     assert len(detect_blobs(img, p)) == 400
+
+
+def test_a_pixel_four_boxes_hold_belongs_to_no_blob():
+    """Four blobs round one pixel, one empty row and one empty column apart: that pixel is in all
+    four grown boxes and touches all four blobs, the pixels between two of them are in two boxes;
+    the packed result is the whole frame's."""
+    img = np.full((40, 40), 8, np.uint8)
+    for r in (3, 7):
+        for c in (3, 7):
+            img[r:r + 3, c:c + 3] = 200
+    img[6, 6] = 60  # a dim pixel between all four, below the level: ring, but of which blob?
+    img[6, 4] = 50
+    boxes = _prescan.candidate_boxes(img, 100.0)
+    m = _prescan.pack(img, boxes)
+    assert len(boxes) == 4 and m.shared and len(m.overlaps) == 6
+    p = DetectorParams(min_area_px=1, min_circularity=0.0, threshold=100.0, threshold_mode="dn")
+    packed = detect_blobs(img, p)
+    saved = _prescan._MAX_FILL
+    try:
+        _prescan._MAX_FILL = -1.0
+        whole = detect_blobs(img, p)
+    finally:
+        _prescan._MAX_FILL = saved
+    a, b = _sorted(packed), _sorted(whole)
+    assert len(packed) == 4
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-9, err_msg=k)
+    # Neither shared pixel is in any blob's sums: each blob's flux is its 9 pixels and its own
+    # ring's dark-level pixels (0 DN over the dark level) only.
+    np.testing.assert_allclose(packed.flux_dn, 9 * (200 - 8.0))
