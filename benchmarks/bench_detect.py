@@ -95,7 +95,7 @@ def profile(frames) -> None:
     from tracksynth.detect._components import measure
     from tracksynth.detect._image import background
     from tracksynth.detect._prescan import candidate_boxes, chunk_max, pack
-    from tracksynth.detect.merged import axis_ratio, continuous_covariance
+    from tracksynth.detect.merged import moment_shape
 
     steps = {k: 0.0 for k in ("chunk max", "background", "boxes", "pack", "label + sums", "shape", "total")}
     n = 0
@@ -113,7 +113,7 @@ def profile(frames) -> None:
             t.append(time.perf_counter())
             c = measure(m, level, dark)
             t.append(time.perf_counter())
-            axis_ratio(continuous_covariance(c.cxx, c.cyy, c.cxy))
+            moment_shape(c.cxx, c.cyy, c.cxy)
             t.append(time.perf_counter())
             detect_blobs(img)
             t.append(time.perf_counter())

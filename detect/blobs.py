@@ -92,6 +92,19 @@ class Blobs:
             object.__setattr__(self, name, arr)
 
     @classmethod
+    def _owned(cls, dark_level_dn: float, level_dn: float, **cols) -> "Blobs":
+        """Blobs from columns that nothing else holds (the detector's own fresh arrays, of the
+        right dtypes and lengths): made read-only in place instead of copied."""
+        self = object.__new__(cls)
+        for name, dtype in _DTYPES.items():
+            arr = np.asarray(cols[name], dtype=dtype)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "dark_level_dn", dark_level_dn)
+        object.__setattr__(self, "level_dn", level_dn)
+        return self
+
+    @classmethod
     def empty(cls, dark_level_dn: float = float("nan"), level_dn: float = float("nan")) -> "Blobs":
         """No blobs."""
         cols = {name: np.zeros((0, 4) if name == "bbox_px" else 0, dtype) for name, dtype in _DTYPES.items()}

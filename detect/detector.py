@@ -26,7 +26,7 @@ from ._image import as_image, background
 from ._prescan import candidate_boxes, chunk_max, pack
 from .blobs import BlobFlag, Blobs
 from .errors import DetectError
-from .merged import axis_ratio, continuous_covariance, expected_covariance, shape_measures
+from .merged import moment_shape, whitened_ratio
 from .params import DetectorParams
 from .sphere import correct_sphere_bias
 
@@ -119,10 +119,11 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
     if len(comp) == 0:
         return Blobs.empty(dark, level)
 
-    cov = continuous_covariance(comp.cxx, comp.cyy, comp.cxy)
-    # circularity; a filled ellipse of moment covariance S has area 4 pi sqrt(det S): the
-    # silhouette's area, robust to saturation and to the threshold (the pixel count is neither).
-    circ, moment_area, deficit = shape_measures(cov)
+    # Circularity, and the moment area: a filled ellipse of moment covariance S has area
+    # 4 pi sqrt(det S), the silhouette's area, robust to saturation and to the threshold (the
+    # pixel count is neither).
+    shape = moment_shape(comp.cxx, comp.cyy, comp.cxy)
+    circ = shape.ratio
     keep = (comp.area >= p.min_area_px) & (comp.area <= p.max_area_px) & (comp.flux > 0)
     if p.min_circularity > 0:
         keep &= circ >= p.min_circularity
@@ -152,23 +153,23 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
         sel = np.flatnonzero(keep)
         if sel.size == 0:
             return Blobs.empty(dark, level)
-        cov, circ, flags, moment_area, deficit = cov[sel], circ[sel], flags[sel], moment_area[sel], deficit[sel]
+        shape, circ, flags = shape[sel], circ[sel], flags[sel]
         comp_area, peak, flux, bbox = comp.area[sel], comp.peak[sel], comp.flux[sel], comp.bbox[sel]
     if camera is not None:
-        uv_w = np.stack([comp.u_w[sel], comp.v_w[sel]], -1)
-        ratio = axis_ratio(cov, expected_covariance(uv_w, camera, moment_area))
+        ratio = whitened_ratio(shape, np.stack([comp.u_w[sel], comp.v_w[sel]], -1), camera)
     else:
         ratio = circ
-    flags[ratio < p.merged_axis_ratio - deficit] |= np.uint16(BlobFlag.MERGED)
+    flags[ratio < p.merged_axis_ratio - shape.deficit] |= np.uint16(BlobFlag.MERGED)
 
     u, v, flags = _centroids(p, img, mosaic, comp, sel, dark, flags)
     if p.bias_correction:
-        uv, ok = correct_sphere_bias(np.stack([u, v], -1), camera, area_px=moment_area)
+        uv, ok = correct_sphere_bias(np.stack([u, v], -1), camera, area_px=shape.area)
         u, v = uv[:, 0], uv[:, 1]
         flags[~ok] |= np.uint16(BlobFlag.NOT_CORRECTED)
-    return Blobs(u_px=u, v_px=v, area_px=comp_area, peak=peak, flux_dn=flux,
-                 circularity=circ, axis_ratio=ratio, bbox_px=bbox, flags=flags,
-                 dark_level_dn=dark, level_dn=level)
+    # Every column is the detector's own array (and the Components it came from is dropped),
+    # so Blobs takes them without copies.
+    return Blobs._owned(dark, level, u_px=u, v_px=v, area_px=comp_area, peak=peak, flux_dn=flux,
+                        circularity=circ, axis_ratio=ratio, bbox_px=bbox, flags=flags)
 
 
 def _centroids(p: DetectorParams, img: np.ndarray, mosaic, comp: Components, sel: np.ndarray, dark: float,

@@ -25,11 +25,13 @@ test.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
 from tracksynth.scene import Camera
 
-from .sphere import _jacobian, t_squared_from_area
+from .sphere import _jacobian, _t_squared, t_squared_from_area
 
 #: Variance of the box filter of one pixel, px^2: the moments of a box-sampled image exceed the
 #: continuous shape's by this much on each axis (sum over pixel centres ~ integral of the
@@ -83,21 +85,81 @@ def axis_ratio(cov: np.ndarray, expected: np.ndarray | None = None) -> np.ndarra
         return np.sqrt(np.clip(lo / hi, 0.0, 1.0))
 
 
-def shape_measures(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(N,) each: the axis ratio (:func:`axis_ratio` without ``expected``), the filled-ellipse
-    area ``4 pi sqrt(det cov)``, and the :func:`merged_threshold` deficit ``SAMPLING_DEFICIT /
-    b^2``, from one set of eigenvalues (the same arithmetic as those functions, to the bit)."""
-    c00, c01, c11 = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
+@dataclass(frozen=True)
+class MomentShape:
+    """Per-blob shape from the moments, as 1-D columns: the continuous covariance's entries
+    ``c00, c01, c10, c11`` (:func:`continuous_covariance`), the axis ratio (:func:`axis_ratio`
+    without ``expected``), the filled-ellipse area ``4 pi sqrt(det)`` and the
+    :func:`merged_threshold` deficit ``SAMPLING_DEFICIT / b^2``."""
+
+    c00: np.ndarray
+    c01: np.ndarray
+    c10: np.ndarray
+    c11: np.ndarray
+    ratio: np.ndarray
+    area: np.ndarray
+    deficit: np.ndarray
+
+    def __getitem__(self, index) -> "MomentShape":
+        return MomentShape(*(getattr(self, f.name)[index] for f in fields(self)))
+
+
+def moment_shape(cxx, cyy, cxy) -> MomentShape:
+    """:class:`MomentShape` of pixel-centre moments, from one set of eigenvalues and without
+    (N, 2, 2) stacks: the same arithmetic, to the bit, as :func:`continuous_covariance` followed
+    by :func:`axis_ratio` and :func:`merged_threshold` (which the detector calls per frame, so
+    their two dozen small array operations were a tenth of its time)."""
+    c00 = cxx - PIXEL_VARIANCE
+    c11 = cyy - PIXEL_VARIANCE
+    c01 = c10 = cxy
     tr = c00 + c11
     det = c00 * c11 - c01 * c01
     half = tr / 2.0
     disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
     lo = half - disc
+    if not np.isfinite(tr + c01).all() or (lo < _MIN_VARIANCE).any():
+        # NaN moments, or blobs under a pixel across: continuous_covariance clamps them.
+        cov = continuous_covariance(cxx, cyy, cxy)
+        c00, c01, c10, c11 = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1]
+        tr = c00 + c11
+        det = c00 * c11 - c01 * c10
+        half = tr / 2.0
+        disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+        lo = half - disc
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.sqrt(np.clip(lo / (half + disc), 0.0, 1.0))
         area = 4.0 * np.pi * np.sqrt(det)
     deficit = SAMPLING_DEFICIT / (4.0 * np.maximum(lo, _MIN_VARIANCE))
-    return ratio, area, deficit
+    return MomentShape(c00, c01, c10, c11, ratio, area, deficit)
+
+
+def whitened_ratio(shape: MomentShape, uv_px: np.ndarray, camera: Camera) -> np.ndarray:
+    """(N,) :func:`axis_ratio` of each blob's covariance whitened by the
+    :func:`expected_covariance` of a sphere at ``uv_px`` (N, 2) with the blob's area: the same
+    arithmetic, to the bit, written out per entry (for an undistorted camera the pixel map's
+    Jacobian is the focal lengths alone)."""
+    c00, c01, c10, c11 = shape.c00, shape.c01, shape.c10, shape.c11
+    if camera.has_distortion:
+        e = expected_covariance(uv_px, camera, shape.area)
+        e00, e01, e10, e11 = e[:, 0, 0], e[:, 0, 1], e[:, 1, 0], e[:, 1, 1]
+    else:
+        fx, fy = camera.fx_px, camera.fy_px
+        p0 = (uv_px[:, 0] - camera.cx_px) / fx
+        p1 = (uv_px[:, 1] - camera.cy_px) / fy
+        t2 = _t_squared(p0 * p0 + p1 * p1, np.asarray(shape.area, dtype=float) / abs(fx * fy) / np.pi)
+        t2 = np.where(np.isfinite(t2) & (t2 > 0), t2, 1e-6)
+        one = 1.0 - t2
+        q = 0.25 * t2 / one
+        g0, g1 = fx * p0, fy * p1
+        e00 = q * (fx * fx + one * g0 * g0)
+        e11 = q * (fy * fy + one * g1 * g1)
+        e01 = e10 = q * (one * g0 * g1)
+    tr = e11 * c00 - e01 * c10 - e10 * c01 + e00 * c11
+    det = (e00 * e11 - e01 * e10) * (c00 * c11 - c01 * c10)
+    disc = np.sqrt(np.maximum(tr * tr / 4.0 - det, 0.0))
+    lo, hi = tr / 2.0 - disc, tr / 2.0 + disc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.clip(lo / hi, 0.0, 1.0))
 
 
 def merged_threshold(axis_ratio_threshold: float, cov: np.ndarray) -> np.ndarray:

@@ -142,8 +142,12 @@ def t_squared_from_area(centre_xy, area_n, iterations: int = 30) -> np.ndarray:
     (...,) ``t^2``, NaN where no sphere has such a silhouette or the iteration did not settle.
     """
     pe = np.asarray(centre_xy, dtype=float)
-    an = np.asarray(area_n, dtype=float) / np.pi
-    rho_e2 = pe[..., 0] * pe[..., 0] + pe[..., 1] * pe[..., 1]
+    return _t_squared(pe[..., 0] * pe[..., 0] + pe[..., 1] * pe[..., 1], np.asarray(area_n, dtype=float) / np.pi,
+                      iterations)
+
+
+def _t_squared(rho_e2: np.ndarray, an: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """:func:`t_squared_from_area` from ``|p_e|^2`` and ``area_n / pi``."""
     with np.errstate(invalid="ignore", divide="ignore"):
         # Start from the expansion for small t^2: the solution is t1 / (1 + k t1) + O(t^6), with
         # t1 = an / sqrt(1 + rho^2) the solution as t^2 -> 0 and k = (2 + rho^2) / (2 (1 + rho^2));

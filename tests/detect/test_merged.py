@@ -95,3 +95,28 @@ def test_axis_ratio_helpers():
     # A degenerate (sub-pixel) blob stays positive definite.
     c = M.continuous_covariance(np.array([0.05]), np.array([0.05]), np.array([0.0]))
     assert np.all(np.linalg.eigvalsh(c) > 0)
+
+
+def test_the_detectors_fused_shape_arithmetic_is_the_reference_functions_to_the_bit():
+    """moment_shape and whitened_ratio write out per entry what continuous_covariance,
+    axis_ratio, merged_threshold and expected_covariance compute with (N, 2, 2) stacks: the same
+    numbers, bit for bit, including blobs under a pixel (the eigenvalue clamp), NaN moments, and
+    undistorted and distorted cameras."""
+    rng = np.random.default_rng(11)
+    n = 400
+    cxx, cyy = rng.uniform(0.05, 6.0, n), rng.uniform(0.05, 6.0, n)
+    cxy = rng.uniform(-0.9, 0.9, n) * np.sqrt(cxx * cyy)
+    cxx[:5] = M.PIXEL_VARIANCE + 1e-9  # under a pixel: clamped
+    for moments in ((cxx[5:], cyy[5:], cxy[5:]), (cxx, cyy, cxy)):
+        s = M.moment_shape(*moments)
+        cov = M.continuous_covariance(*moments)
+        assert np.array_equal(s.ratio, M.axis_ratio(cov))
+        assert np.array_equal(s.area, 4.0 * np.pi * np.sqrt(cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]))
+        assert np.array_equal(0.9 - s.deficit, M.merged_threshold(0.9, cov))
+        uv = rng.uniform([0, 0], [640, 480], (moments[0].size, 2))
+        for cam in (Camera(640, 480, 500.0, 520.0, 320.0, 240.0),
+                    Camera(640, 480, 500.0, 520.0, 320.0, 240.0, k1=-0.2, k2=0.05, p1=1e-3, p2=-5e-4)):
+            ref = M.axis_ratio(cov, M.expected_covariance(uv, cam, s.area))
+            assert np.array_equal(M.whitened_ratio(s, uv, cam), ref)
+    nan = M.moment_shape(np.array([np.nan, 1.0]), np.array([1.0, 1.0]), np.array([0.0, 0.0]))
+    assert np.array_equal(nan.ratio, M.axis_ratio(M.continuous_covariance([np.nan, 1.0], [1.0, 1.0], [0.0, 0.0])))
