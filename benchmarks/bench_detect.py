@@ -19,7 +19,8 @@ find every marker and nothing else:
 Printed: frames per second of :func:`tracksynth.detect.detect_blobs` (default parameters, and
 each other centroider) and of every baseline, the centroid RMS of every method against the known
 centres (detections matched to the nearest true centre within 2 px; misses and extras counted),
-and the ratio of ours to each baseline. SimpleBlobDetector is timed bare (``detector.detect``).
+the ratio of ours to each baseline, and the physical limits beside them: one read of a frame that
+is not in the cache (numpy's max over it), our one pass over it and ``cv2.threshold`` alone. SimpleBlobDetector is timed bare (``detector.detect``).
 Everything runs on one thread (OpenCV's pool set to 1). Goal (issue 11): at least 3x the faster
 of SimpleBlobDetector (one threshold) and threshold + components + moments, at equal or better
 centroid RMS.
@@ -209,6 +210,19 @@ def main() -> None:
     print(f"goal >= 3x the faster honest baseline ({fastest}) at equal or better RMS: {ratio:.1f}x, "
           f"RMS {'equal or better' if rms_ours <= baselines[fastest][1] else 'WORSE'} -> "
           f"{'met' if ratio >= 3 and rms_ours <= baselines[fastest][1] else 'NOT met'}")
+    # Physical limits, from the same frames in the same run: each call sees a frame that is not
+    # in the cache (the frames are cycled), as every detector above does.
+    from tracksynth.detect._prescan import chunk_max
+
+    floor = {"read the frame once (numpy max over it)": rate(lambda im: im.max(), frames, args.repeat),
+             "detect_blobs's one pass (chunk_max)": rate(chunk_max, frames, args.repeat),
+             "cv2.threshold alone (SimpleBlobDetector's first pass)":
+                 rate(lambda im: cv2.threshold(im, level, 255, cv2.THRESH_BINARY, dst=binary), frames, args.repeat)}
+    for name, fps in floor.items():
+        print(f"floor: {name:58s} {1e3 / fps:7.3f} ms/frame")
+    budget = 1e3 / baselines[fastest][0] / 3.0
+    print(f"3x {fastest} leaves {budget:.3f} ms a frame, of which one read of the frame takes "
+          f"{1e3 / floor['read the frame once (numpy max over it)']:.3f}")
     if args.profile:
         profile(frames)
 
