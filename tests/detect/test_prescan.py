@@ -115,3 +115,50 @@ def test_a_pixel_four_boxes_hold_belongs_to_no_blob():
     # Neither shared pixel is in any blob's sums: each blob's flux is its 9 pixels and its own
     # ring's dark-level pixels (0 DN over the dark level) only.
     np.testing.assert_allclose(packed.flux_dn, 9 * (200 - 8.0))
+
+
+def _plain_reference(img, level, dark):
+    """The detector's definition, pixel by pixel in plain Python: 8-connected components of the
+    pixels above the level (scipy.ndimage), each with the unlabelled pixels that touch it and
+    no other component (its exclusive ring), and the dark-subtracted sums over both."""
+    from scipy import ndimage
+
+    lab, n = ndimage.label(img > level, structure=np.ones((3, 3)))
+    h, w = img.shape
+    own = lab.copy()
+    for y in range(h):
+        for x in range(w):
+            if lab[y, x] == 0:
+                near = set(lab[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].ravel().tolist()) - {0}
+                if len(near) == 1:
+                    own[y, x] = near.pop()
+    rows = []
+    vv, uu = np.indices(img.shape)
+    for k in range(1, n + 1):
+        m = own == k
+        wt = (img.astype(float) - dark)[m]
+        s0 = wt.sum()
+        if not s0 > 0:
+            continue
+        u, v = (wt * uu[m]).sum() / s0, (wt * vv[m]).sum() / s0
+        ys, xs = np.nonzero(lab == k)
+        rows.append((u, v, int((lab == k).sum()), float(img[m].max()), s0,
+                     xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    return np.array(rows).reshape(-1, 9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(blob, min_size=0, max_size=10), st.integers(0, 2 ** 16))
+def test_the_detector_is_its_plain_per_pixel_definition(blobs, seed):
+    """Every blob's centroid, area, peak, flux and box equal the plain per-pixel definition (no
+    boxes, mosaic, morphology or bincounts) on frames of up to ten blobs, touching, merging and
+    crossing the border: what the pre-scan, the mosaic, the ring labels and the overlap
+    handling must all leave unchanged."""
+    img = _frame(blobs, seed)
+    p = DetectorParams(border="flag", min_area_px=1, min_circularity=0.0)
+    b = detect_blobs(img, p)
+    ref = _plain_reference(img, b.level_dn, b.dark_level_dn) if np.isfinite(b.level_dn) else np.zeros((0, 9))
+    got = np.column_stack([b.u_px, b.v_px, b.area_px, b.peak, b.flux_dn, b.bbox_px]) if len(b) else np.zeros((0, 9))
+    assert got.shape == ref.shape
+    order_g, order_r = np.lexsort((got[:, 1], got[:, 0])), np.lexsort((ref[:, 1], ref[:, 0]))
+    np.testing.assert_allclose(got[order_g], ref[order_r], rtol=1e-12, atol=1e-9)
