@@ -46,6 +46,66 @@ def cap_template(n_rim: int, n_rings: int) -> tuple[np.ndarray, np.ndarray, np.n
     return frac, psi, np.concatenate(faces).astype(np.uint32)
 
 
+#: Smallest distance, in supersampled pixels, of every rim vertex from the chord of its two
+#: neighbours for ``rim_triangulation`` to replace the apex fan. The rasteriser snaps vertices to
+#: 1/256 pixel (llvmpipe's 8 sub-pixel bits; GPUs have as many or more), which moves each of
+#: the three vertices by under 1.5/256 whether it rounds or truncates (float32 positions add
+#: 0.1/256), so the distance changes by under 3/256: with 4/256 the snapped rim polygon is still
+#: strictly convex.
+CONVEX_MARGIN_PX = 4.0 / 256.0
+
+
+@lru_cache(maxsize=64)
+def rim_triangulation(n_rim: int) -> np.ndarray:
+    """(n_rim - 2, 3) faces over a one-ring cap's rim vertices (1 to ``n_rim``; vertex 0, the
+    apex, is not used) that tile the rim polygon with compact triangles: one across the polygon
+    at thirds, then each arc halved, recursively.
+
+    For a convex rim polygon this covers exactly the sample points the apex fan covers: any
+    triangulation of a convex polygon by its own vertices does, under the rasteriser's fill rule,
+    since the polygon's edges are the same and each inner edge is shared. It has 2 triangles
+    fewer, and a software rasteriser sets up its compact triangles about a quarter faster than
+    the fan's slivers (16 tools: 5.4-6.1 ms against 6.9-8.1 a page). Its surface is the flat disc
+    of the tangent circle, inside the sphere, so it orders disjoint spheres by depth as the fan
+    does; it is not the cap's surface, so it serves only where no body can cut into a sphere."""
+    tris = []
+
+    def arc(a: int, b: int) -> None:
+        if b - a >= 2:
+            m = (a + b) // 2
+            tris.append((a, m, b))
+            arc(a, m)
+            arc(m, b)
+
+    b, c = n_rim // 3, 2 * n_rim // 3
+    tris.append((0, b, c))
+    arc(0, b)
+    arc(b, c)
+    arc(c, n_rim)
+    return (np.array(tris) % n_rim + 1).astype(np.uint32)
+
+
+def rim_chord_bound_px(centres: np.ndarray, radius: np.ndarray, f_min_px: float, n_rim: int) -> np.ndarray:
+    """(...,) lower bound, in pixels, on the distance of every rim vertex of each sphere's cap
+    from the chord of its two neighbours, through an undistorted pinhole camera whose smaller
+    focal length is ``f_min_px``; positive means the rim polygon is strictly convex.
+
+    The rim is n points at equal angles on the tangent circle (centre Q at distance
+    h = S^2 / D along the sight line c, radius rho = r S / D; D = |C|, S = sqrt(D^2 - r^2) the
+    distance of every rim point). For three consecutive points, twice the image triangle's area
+    is fx fy det[P_a, P_b, P_c] / (Z_a Z_b Z_c), with det = rho^2 h (2 sin d - sin 2d), d = 2 pi / n,
+    of one sign for every vertex (so the polygon is strictly convex); the chord is at most
+    f_max |P_c - P_a| (Z_a + S sin theta) / (Z_a Z_c), since the 3-D chord 2 rho sin d lies in
+    the circle's plane, whose tilt from the image plane is theta, the sight line's angle off the
+    axis. With Z <= S the distance is at least f_min r S (1 - cos d) / (D^2 (1 + sin theta))."""
+    C = np.asarray(centres, dtype=float)
+    r = np.asarray(radius, dtype=float)
+    D2 = np.einsum("...i,...i->...", C, C)
+    S = np.sqrt(np.maximum(D2 - r * r, 0.0))
+    sin_theta = np.sqrt(np.maximum(1.0 - C[..., 2] * C[..., 2] / D2, 0.0))
+    return f_min_px * r * S * (1.0 - math.cos(2.0 * math.pi / n_rim)) / (D2 * (1.0 + sin_theta))
+
+
 def sphere_caps(centres: np.ndarray, radius: np.ndarray, n_rim: int, n_rings: int,
                 profile_exponent: float | None = None):
     """Visible caps of spheres seen from the camera origin.

@@ -197,6 +197,13 @@ class Renderer:
                 target[g] = k
         tiles = [(box, members, _body_triangles(camera, bodies, box), canvases[target[g]], regions[target[g]][0][:2])
                  for g, (box, members) in enumerate(jobs)]
+        if (n_rings == 1 and not camera.has_distortion
+                and float(geometry.rim_chord_bound_px(C[:, idx], r[idx], min(camera.fx_px, camera.fy_px), n_rim).min())
+                * supersampling > geometry.CONVEX_MARGIN_PX):
+            # Flat caps, only spheres to occlude, and every rim polygon convex beyond the vertex
+            # snapping (a bound from the geometry, for an undistorted camera): the rim's compact
+            # triangulation covers what the apex fan covers, a quarter faster in llvmpipe.
+            faces = geometry.rim_triangulation(n_rim)
         for bucket in _size_buckets(jobs):
             self._draw_tiles([tiles[g] for g in bucket], uv, verts[..., 2], rad, faces, offsets, supersampling)
         return SparseImage((H, W), tuple((v0, u0, c) for ((u0, v0, _, _), _), c in zip(regions, canvases)),

@@ -143,6 +143,70 @@ def test_flat_caps_of_one_ring_cover_what_caps_of_eight_rings_cover(renderer):
 
 
 @pytest.mark.gl
+def test_the_rim_triangulation_covers_what_the_apex_fan_covers(renderer, monkeypatch):
+    """Flat caps with only spheres to occlude, through an undistorted camera, are drawn as the
+    rim polygon's compact triangulation when the geometric bound shows every rim convex beyond
+    the vertex snapping: the same supersamples as the fan from the apex (which a refused bound
+    gives), to the bit, for markers all over the image, merged regions and one marker partly
+    hidden behind another (the depth test then orders the flat discs as it orders the cones),
+    and for the default scenario's frames, noise and sensor included."""
+    cam = Camera(640, 512, 900.0, 880.0, 319.5, 255.5)
+    spheres = _spheres()
+    sc = default_scenario()
+    used = []
+    tri_faces = geometry.rim_triangulation
+    bound = geometry.rim_chord_bound_px
+    monkeypatch.setattr(geometry, "rim_triangulation", lambda n: used.append(n) or tri_faces(n))
+    tri = [renderer.coverage(cam, spheres, supersampling=8)[0]]
+    tri += [render_camera_frame(renderer, sc, f, c).image for f in (0, 31) for c in (0, 1)]
+    assert len(used) == 5
+    monkeypatch.setattr(geometry, "rim_chord_bound_px", lambda *a: np.zeros(1))
+    fan = [renderer.coverage(cam, spheres, supersampling=8)[0]]
+    fan += [render_camera_frame(renderer, sc, f, c).image for f in (0, 31) for c in (0, 1)]
+    assert len(used) == 5
+    for a, b in zip(tri, fan):
+        np.testing.assert_array_equal(a, b)
+    # A distorted camera always takes the fan (the bound is for pinhole projection only).
+    monkeypatch.setattr(geometry, "rim_chord_bound_px", bound)
+    renderer.coverage(CAM, spheres, supersampling=8)
+    assert len(used) == 5
+
+
+def test_the_rim_triangulation_tiles_the_rim_polygon():
+    """Every rim vertex is used, the apex is not, and the n - 2 triangles' areas add up to the
+    polygon's: a tiling."""
+    for n in (32, 48, 80, 4096):
+        t = geometry.rim_triangulation(n).astype(int) - 1
+        assert len(t) == n - 2 and set(t.ravel()) == set(range(n))
+        psi = 2 * np.pi * np.arange(n) / n
+        p = np.column_stack([np.cos(psi), 0.6 * np.sin(psi)])
+        a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+        area = 0.5 * np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]).sum()
+        assert area == pytest.approx(geometry.polygon_area(p), rel=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-1.2, 1.2), st.floats(-1.0, 1.0), st.floats(80.0, 4000.0), st.floats(1.0, 12.0),
+       st.sampled_from([32, 48, 80, 160]), st.floats(300.0, 1500.0), st.floats(0.8, 1.25))
+def test_the_rim_chord_bound_is_a_lower_bound(tx, ty, depth, radius, n_rim, fx, aspect):
+    """The closed-form bound never exceeds the rim polygon's real smallest vertex-to-chord
+    distance (projected through a pinhole camera, off axis up to 50 degrees, fx != fy), and is
+    within a factor 4 of it."""
+    C = np.array([tx * depth, ty * depth, depth])
+    fy = fx * aspect
+    v, _, _ = geometry.sphere_caps(C, radius, n_rim, 1)
+    rim = v[1:]
+    p = np.column_stack([fx * rim[:, 0] / rim[:, 2], fy * rim[:, 1] / rim[:, 2]])
+    a, b, c = np.roll(p, 1, axis=0), p, np.roll(p, -1, axis=0)
+    cross = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+    dist = np.abs(cross) / np.linalg.norm(c - a, axis=1)
+    bound = float(geometry.rim_chord_bound_px(C, np.float64(radius), min(fx, fy), n_rim))
+    assert (cross > 0).all() or (cross < 0).all()  # strictly convex
+    assert 0 < bound <= dist.min() * (1 + 1e-9)
+    assert bound >= dist.min() / 4
+
+
+@pytest.mark.gl
 def test_many_pages_give_the_image_of_one_page():
     """A small atlas splits the tiles over several pages; the vertices then sit at other atlas
     positions, whose float32 rounding may move a supersample lying exactly on an edge: equal but
