@@ -148,10 +148,20 @@ def sphere_caps(centres: np.ndarray, radius: np.ndarray, n_rim: int, n_rings: in
     if profile_exponent is None:
         # No normals needed: each ring is its circle's centre plus its radius times
         # (cos psi e1 + sin psi e2), a third of the arithmetic (the same points to 1e-13 mm).
+        # (centre + rho cos psi e1) + rho sin psi e2, built in place in two arrays; a ring's
+        # centre is added by broadcasting over its vertices (no gathered copy), and every
+        # operation is the same as written out, to the bit (x * y = y * x, x + y = y + x).
         centre = C[..., :, None] - (r[..., None] * np.cos(phi))[..., None, :] * c_hat[..., :, None]
         rho = (r[..., None] * np.sin(phi))[..., None, ring]  # (..., 1, V)
-        vertices = np.swapaxes(centre[..., ring] + rho * (np.cos(psi) * e1[..., :, None])
-                               + rho * (np.sin(psi) * e2[..., :, None]), -1, -2)
+        out = np.cos(psi) * e1[..., :, None]
+        out *= rho
+        for k in range(n_rings + 1):
+            lo, hi = (0, 1) if k == 0 else (1 + (k - 1) * n_rim, 1 + k * n_rim)
+            out[..., lo:hi] += centre[..., k:k + 1]
+        other = np.sin(psi) * e2[..., :, None]
+        other *= rho
+        out += other
+        vertices = np.swapaxes(out, -1, -2)
         return vertices, np.ones(vertices.shape[:-1]), faces
     sin_phi, cos_phi = np.sin(phi)[..., ring], np.cos(phi)[..., ring]
     radial = np.cos(psi) * e1[..., :, None] + np.sin(psi) * e2[..., :, None]
