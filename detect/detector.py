@@ -174,7 +174,7 @@ def detect_blobs(image: np.ndarray, params: DetectorParams | None = None, *, cam
 
 def _centroids(p: DetectorParams, img: np.ndarray, mosaic, comp: Components, sel: np.ndarray, dark: float,
                flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    # (Blobs copies its columns, so views are fine here.)
+    # Views of the Components' columns are fine: nothing else holds them once the Blobs is made.
     u_w, v_w = comp.u_w[sel], comp.v_w[sel]
     if p.centroider == "weighted":
         return u_w, v_w, flags
