@@ -423,11 +423,17 @@ class Renderer:
         V = uv.shape[2]
         # atlas x, y and -depth of every vertex (glcamera.pixels_to_atlas, per coordinate), float32
         # as OpenGL takes them
+        # (corner + (((uv - box) + 0.5 - offset) * s), each step in place on one gathered array:
+        # the same arithmetic, to the bit, without a temporary per step)
         pos = np.empty((len(cap_tile), V, 3), np.float32)
         for axis, at_corner in ((0, local % cols * TW), (1, local // cols * TH)):
-            pos[..., axis] = at_corner.astype(float)[:, None] + (
-                uv[cap_i, cap_k, :, axis] - box[cap_g, axis].astype(float)[:, None] + 0.5
-                - offsets[cap_i, axis][:, None]) * s
+            t = uv[cap_i, cap_k, :, axis]
+            t -= box[cap_g, axis].astype(float)[:, None]
+            t += 0.5
+            t -= offsets[cap_i, axis][:, None]
+            t *= s
+            t += at_corner.astype(float)[:, None]
+            pos[..., axis] = t
         pos[..., 2] = z[cap_i, cap_k]
         np.negative(pos[..., 2], out=pos[..., 2])
         radiance = rad[cap_i, cap_k].astype(np.float32)
