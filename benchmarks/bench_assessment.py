@@ -83,8 +83,6 @@ def probe(name: str, renderer, frames: int, units: int) -> dict:
     rig, the same pictures); the tip error per point and orientation. Then the static jitter of
     the tip facing the cameras at the centre (exact calibration: a unit's error moves every frame
     alike)."""
-    from scipy.spatial.transform import Rotation
-
     c = camera_preset(name)
     rig, vol = c.rig, c.volume
     T = rig.T_cam1_rig
@@ -93,7 +91,6 @@ def probe(name: str, renderer, frames: int, units: int) -> dict:
     hx, hy = vol.half_widths(zm)
     points = [(0.0, 0.0)] + [(sx * hx / 2, sy * hy / 2) for sx in (-1, 1) for sy in (-1, 1)]
     tool = ts.scene.BUILTIN_TOOLS["tool1"]
-    R0 = Rotation.from_rotvec([np.pi, 0.0, 0.0])
     cams = rig.cameras()
     errs = cf.unit_errors(c, c.calibration_sigma_px, range(cf.HELD_OUT_SEED, cf.HELD_OUT_SEED + units))
     trackers = [ts.Tracker(perturb_rig(rig, e), [tool]) for e in errs]
@@ -101,13 +98,8 @@ def probe(name: str, renderer, frames: int, units: int) -> dict:
     for (x, y) in points:
         for tilt in ((0.0, 0.0), (20.0, 0.0), (-20.0, 0.0), (0.0, 20.0), (0.0, -20.0)):
             seed += 1
-            R = Rotation.from_euler("xy", tilt, degrees=True) * R0
-            t = np.array([x, y, zm]) - R.apply(tool.tip)
-            Rc = Rotation.from_matrix(T.R) * R
             s = ts.load_scenario({"name": f"{name}-probe", "camera": name, "frames": frames, "seed": seed,
-                                  "tools": [{"builtin": "tool1", "motion": {"kind": "static", "pose": {
-                                      "rotvec_rad": list(map(float, Rc.as_rotvec())),
-                                      "t_mm": list(map(float, T.R @ t + T.t))}}}]})
+                                  "tools": [{"builtin": "tool1", "motion": cf.tip_on_point_motion(rig, (x, y, zm), tilt)}]})
             tip_true = T.R @ np.array([x, y, zm]) + T.t
             e = []
             for f in ts.render_frames(s, renderer=renderer):

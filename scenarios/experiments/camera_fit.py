@@ -185,6 +185,23 @@ def detect_stations(name: str, electrons: float, spacing_mm: float, frames: int,
     return Detections(stations, vol.regions(st_rig), uv1, uv2, missed, np.zeros((0, 3)))
 
 
+def tip_on_point_motion(rig, point_mm, tilt_deg: tuple = (0.0, 0.0)) -> dict:
+    """The ``motion`` of a scenario's tool 1 held still with its tip on ``point_mm`` (x, y, z
+    in the volume's frame, camera 1's axes), facing the cameras (turned half a turn about x),
+    then tilted by ``tilt_deg`` (degrees about x, then y): the pose that the static tip jitter
+    and the probe of ``benchmarks/bench_assessment.py`` hold, placed in the rig's frame."""
+    from scipy.spatial.transform import Rotation
+
+    from tracksynth.scene import BUILTIN_TOOLS
+
+    T = rig.T_cam1_rig
+    R = Rotation.from_euler("xy", tilt_deg, degrees=True) * Rotation.from_rotvec([np.pi, 0.0, 0.0])
+    t = np.asarray(point_mm, float) - R.apply(BUILTIN_TOOLS["tool1"].tip)
+    Rc = Rotation.from_matrix(T.R) * R
+    return {"kind": "static", "pose": {"rotvec_rad": list(map(float, Rc.as_rotvec())),
+                                       "t_mm": list(map(float, T.R @ t + T.t))}}
+
+
 def tip_jitter_positions(name: str, electrons: float, frames: int, renderer, seed: int = 99,
                          sensor: dict | None = None, point: tuple = (0.0, 0.0)) -> np.ndarray:
     """The tip of tool 1 (four 11.5 mm spheres on 71 x 54 mm, tip 85 mm) facing the cameras at
@@ -194,24 +211,15 @@ def tip_jitter_positions(name: str, electrons: float, frames: int, renderer, see
     ``sensor``: other sensor fields to change."""
     import warnings
 
-    from scipy.spatial.transform import Rotation
-
     import tracksynth as ts
-    from tracksynth.scene import BUILTIN_TOOLS, camera_preset
+    from tracksynth.scene import camera_preset
 
     c = camera_preset(name)
-    rig, vol = c.rig, c.volume
-    T = rig.T_cam1_rig
-    z0, z1 = vol.depth_range_mm
+    z0, z1 = c.volume.depth_range_mm
     zm = 0.5 * (z0 + z1)
-    hx, hy = vol.half_widths(zm)
-    p = np.array([point[0] * hx, point[1] * hy, zm])
-    tool = BUILTIN_TOOLS["tool1"]
-    R = Rotation.from_rotvec([np.pi, 0.0, 0.0])
-    t = p - R.apply(tool.tip)
-    Rc = Rotation.from_matrix(T.R) * R
-    plain = _plain_scenario(name, electrons, frames, seed, sensor, tools=[{"builtin": "tool1", "motion": {"kind": "static", "pose": {
-        "rotvec_rad": list(map(float, Rc.as_rotvec())), "t_mm": list(map(float, T.R @ t + T.t))}}}])
+    hx, hy = c.volume.half_widths(zm)
+    motion = tip_on_point_motion(c.rig, (point[0] * hx, point[1] * hy, zm))
+    plain = _plain_scenario(name, electrons, frames, seed, sensor, tools=[{"builtin": "tool1", "motion": motion}])
     s = ts.load_scenario(plain)
     cams = s.rig.cameras()
     with warnings.catch_warnings():

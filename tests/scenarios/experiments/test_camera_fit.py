@@ -164,3 +164,27 @@ def test_the_search_spec_has_the_two_axes_and_the_fit_objective():
     assert spec.search["objective"] == "misfit" and spec.search["trials"] == 8
     one = cf.search_spec("fusiontrack500", 8, fit_signal=False)
     assert one.axes[0].values == (camera_preset("fusiontrack500").sensor.marker_flux_e_per_s,)
+
+
+@pytest.mark.parametrize("tilt", [(0.0, 0.0), (20.0, 0.0), (0.0, -20.0)])
+def test_tip_on_point_motion_holds_the_tip_on_the_point_facing_the_cameras(tilt):
+    # the pose the jitter and the probe hold: tool 1's tip on the point (in the rig's frame the
+    # point is T_cam1_rig applied to it), its axis (tool z) turned to face camera 1 (along -z)
+    # and then tilted by the stated angle; exact up to float64 rounding of a ~1 m pose (1e-9 mm)
+    import tracksynth as ts
+    from tracksynth.scene import BUILTIN_TOOLS
+
+    c = camera_preset("vicra")
+    T = c.rig.T_cam1_rig
+    p = np.array([40.0, -25.0, 1300.0])
+    s = ts.load_scenario({"name": "tip", "camera": "vicra", "frames": 1,
+                          "tools": [{"builtin": "tool1", "motion": cf.tip_on_point_motion(c.rig, p, tilt)}]})
+    from tracksynth.scene.motion import poses_of
+
+    (R, t), = poses_of([s.tools[0].motion], np.array([0.0]))
+    tip = R[0] @ BUILTIN_TOOLS["tool1"].tip + t[0]
+    assert np.allclose(tip, T.R @ p + T.t, atol=1e-9)
+    axis_cam1 = T.R.T @ (R[0] @ np.array([0.0, 0.0, 1.0]))
+    # (the angle from -z by atan2, which float64 resolves to ~1e-16 rad where arccos near 1 cannot)
+    angle = np.degrees(np.arctan2(np.hypot(axis_cam1[0], axis_cam1[1]), -axis_cam1[2]))
+    assert angle == pytest.approx(np.hypot(*tilt), abs=1e-9)
