@@ -91,30 +91,61 @@ def _radial_constants(m: float) -> tuple[float, float]:
     return 2.0 * m + 2.0, 0.5 * beta(1.5, m + 1.0)
 
 
-def _k0(rho2: np.ndarray, one_minus: np.ndarray, m: float) -> np.ndarray:
-    """(1 - (1 - u)^(m + 1)) / u at u = rho^2 (``one_minus`` = 1 - u, computed without
-    cancellation), its limit m + 1 at u = 0."""
+def _k0(rho2: np.ndarray, root: np.ndarray, m: float) -> np.ndarray:
+    """(1 - (1 - u)^(m + 1)) / u at u = rho^2 (``root`` = sqrt(1 - u), computed without
+    cancellation), its limit m + 1 at u = 0. For m = 1/2 (n = 1, the default exponent) with
+    t = root: (1 - t^3) / (1 - t^2) = (1 + t + t^2) / (1 + t), all terms positive (no log, no
+    cancellation); otherwise through log1p(-u) (u < 1/2) or log(root^2), and expm1."""
+    if m == 0.5:
+        return (1.0 + root + root * root) / (1.0 + root)
     with np.errstate(divide="ignore", invalid="ignore"):
-        lg = np.where(rho2 < 0.5, np.log1p(-np.minimum(rho2, 0.5)), np.log(np.maximum(one_minus, 1e-300)))
+        lg = np.log1p(-np.minimum(rho2, 0.5))
+        far = rho2 >= 0.5
+        lg[far] = np.log(np.maximum(root[far] * root[far], 1e-300))
         k = -np.expm1((m + 1.0) * lg) / rho2
     return np.where(rho2 > 1e-300, k, m + 1.0)
 
 
-def _k1(rho2: np.ndarray, m: float, K1: float) -> np.ndarray:
+def _k1(rho2: np.ndarray, m: float, K1: float, root: np.ndarray | None = None) -> np.ndarray:
     """``int_0^rho t^2 (1 - t^2)^m dt / rho^3`` at u = rho^2 (1/3 at 0): an incomplete beta
     function, or for m = 1/2 (n = 1, the default exponent) its elementary form
-    ``(asin(rho) - rho sqrt(1 - rho^2) (1 - 2 rho^2)) / 8`` (half the cost of ``betainc``)."""
+    ``(asin(rho) - rho sqrt(1 - rho^2) (1 - 2 rho^2)) / 8`` (half the cost of ``betainc``;
+    ``root``, if given, is sqrt(1 - rho^2) computed without cancellation)."""
     rho2 = np.clip(rho2, 0.0, 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = np.sqrt(rho2)
         if m == 0.5:
-            k = (np.arcsin(rho) - rho * np.sqrt(1.0 - rho2) * (1.0 - 2.0 * rho2)) / (8.0 * rho2 * rho)
+            root = np.sqrt(1.0 - rho2) if root is None else root
+            k = (np.arcsin(rho) - rho * root * (1.0 - 2.0 * rho2)) / (8.0 * rho2 * rho)
         else:
             k = K1 * betainc(1.5, m + 1.0, rho2) / (rho2 * rho)
     # for (m + 1) rho^2 below 1e-3 (where the elementary form cancels), the binomial series'
     # first three terms (the fourth, m^3 rho^6 / 54, is under 2e-11 there)
-    series = 1.0 / 3.0 - m * rho2 / 5.0 + m * (m - 1.0) / 2.0 * rho2 * rho2 / 7.0
-    return np.where((m + 1.0) * rho2 > 1e-3, k, series)
+    small = ~((m + 1.0) * rho2 > 1e-3)
+    if small.any():
+        u = rho2[small]
+        k[small] = 1.0 / 3.0 - m * u / 5.0 + m * (m - 1.0) / 2.0 * u * u / 7.0
+    return k
+
+
+def _chord_sums(p, rq, psi1, psi2, fx, fy, Ex, Ey, panels: int, m: float, K1: float):
+    """Along chords (E,) at signed distance p from the centre (rq = sqrt(1 - p^2)), from
+    psi1 to psi2 (s = rq sin(psi)), foot (fx, fy), direction (Ex, Ey): ``int k0 ds`` and ``int
+    (f + s E) k1 ds`` by ``NODES``-point Gauss-Legendre on ``panels`` equal panels in psi."""
+    x, w = _GL
+    x = ((np.arange(panels)[:, None] + 0.5 * (x + 1.0)) / panels * 2.0 - 1.0).ravel()
+    w = np.tile(w, panels) / panels
+    half = 0.5 * (psi2 - psi1)
+    psi = 0.5 * (psi1 + psi2)[:, None] + half[:, None] * x  # (E, panels * NODES)
+    sin, cos = np.sin(psi), np.cos(psi)
+    s = rq[:, None] * sin
+    rho2 = p[:, None] ** 2 + s * s
+    root = rq[:, None] * cos  # sqrt(1 - rho^2), cos(psi) >= 0 on the chord
+    ds = (half[:, None] * w) * root  # ds = sqrt(q) cos(psi) dpsi
+    k0 = _k0(rho2, root, m)
+    k1 = _k1(rho2, m, K1, root) * ds
+    return (np.sum(k0 * ds, axis=1), np.sum((fx[:, None] + s * Ex[:, None]) * k1, axis=1),
+            np.sum((fy[:, None] + s * Ey[:, None]) * k1, axis=1))
 
 
 def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
@@ -155,22 +186,21 @@ def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
             psi1 = np.arcsin(np.clip(np.where(rq > 0, s1 / rq, 0.0), -1.0, 1.0))
             psi2 = np.arcsin(np.clip(np.where(rq > 0, s2 / rq, 0.0), -1.0, 1.0))
         # panels: the integrand's scale along a chord is about 1 / sqrt(m + 1) (k0 falls from m + 1
-        # to 1 / rho^2 within it), so the longest chord is cut into pieces of half that
-        panels = 1 + int(math.sqrt(m + 1.0) * float(Ln.max()) / PANEL_SCALE)
-        x, w = _GL
-        x = ((np.arange(panels)[:, None] + 0.5 * (x + 1.0)) / panels * 2.0 - 1.0).ravel()
-        w = np.tile(w, panels) / panels
-        half = 0.5 * (psi2 - psi1)
-        psi = 0.5 * (psi1 + psi2)[:, None] + half[:, None] * x  # (E, panels * NODES)
-        sin, cos = np.sin(psi), np.cos(psi)
-        s = rq[:, None] * sin
-        rho2 = p[:, None] ** 2 + s * s
-        one_minus = q[:, None] * cos * cos
-        ds = (half[:, None] * w) * rq[:, None] * cos  # ds = sqrt(q) cos(psi) dpsi
-        m0[at] += p / n2 * np.sum(_k0(rho2, one_minus, m) * ds, axis=1)
-        k1 = _k1(rho2, m, K1) * ds
-        m1x[at] += p * np.sum((fx[:, None] + s * Ex[:, None]) * k1, axis=1)
-        m1y[at] += p * np.sum((fy[:, None] + s * Ey[:, None]) * k1, axis=1)
+        # to 1 / rho^2 within it), so each chord is cut into pieces no longer than half that; the
+        # chords are done in groups of one panel count
+        count = 1 + (math.sqrt(m + 1.0) * Ln / PANEL_SCALE).astype(int)
+        groups = np.unique(count)
+        if len(groups) == 1:
+            s0, s1x, s1y = _chord_sums(p, rq, psi1, psi2, fx, fy, Ex, Ey, int(groups[0]), m, K1)
+        else:
+            s0, s1x, s1y = np.empty(len(Ln)), np.empty(len(Ln)), np.empty(len(Ln))
+            for panels in groups:
+                g = np.nonzero(count == panels)[0]
+                s0[g], s1x[g], s1y[g] = _chord_sums(p[g], rq[g], psi1[g], psi2[g], fx[g], fy[g], Ex[g], Ey[g],
+                                                    int(panels), m, K1)
+        m0[at] += p / n2 * s0
+        m1x[at] += p * s1x
+        m1y[at] += p * s1y
     return m0, np.stack([m1x, m1y], axis=-1)
 
 
