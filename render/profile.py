@@ -29,10 +29,12 @@ Construction (the area machinery of ``render.coverage``, one weight more):
    the rim, where it vanishes as cos(psi)^(n + 3) (a polynomial for odd n); ``NODES``-point
    Gauss-Legendre in psi does the rest (its error: ``QUADRATURE_ERROR``).
 3. The weight W (and, through a lens, the pixel density det J, as ``render.coverage``) is taken
-   at each region's profile-weighted centroid, whose first moment is closed form the same way
-   (``int rho^2 (1 - rho^2)^m drho`` is an incomplete beta function): the linear part of W's
-   variation then integrates exactly, and what is left is W's curvature times the region's
-   second moment (``weight_error_bound``).
+   at each region's profile-weighted centroid. Its first moment needs no radial integral: x (1 -
+   rho^2)^m = -grad (1 - rho^2)^(m + 1) / (n + 2), which is 0 on the rim, so by the divergence
+   theorem a region's moment is a line integral of (1 - rho^2)^(m + 1) times the edge's normal
+   along its chords inside the disc (at the same Gauss-Legendre nodes; in psi the integrand is
+   cos(psi)^(n + 3)). The linear part of W's variation then integrates exactly, and what is left
+   is W's curvature times the region's second moment (``weight_error_bound``).
 
 So the error of a pixel is: the quadrature (``QUADRATURE_ERROR``, of the pixel), W's curvature
 (``weight_error_bound``: in the corner of a 1280 x 1024 image at f = 600-620 px, 1e-6 of a
@@ -55,8 +57,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import beta, betainc
-
 from .coverage import _cross_terms, _per_pixel, corner_grid, coverage_images, disc_chord, disc_reach
 
 #: Gauss-Legendre nodes per chord in the substituted variable psi (see the module docstring)
@@ -86,11 +86,6 @@ def sphere_weights(centres: np.ndarray, radius: np.ndarray, x0: np.ndarray) -> n
     return kappa / (r * r)
 
 
-def _radial_constants(m: float) -> tuple[float, float]:
-    """(n + 2, K1): the zeroth-moment divisor and ``int_0^1 rho^2 (1 - rho^2)^m drho``."""
-    return 2.0 * m + 2.0, 0.5 * beta(1.5, m + 1.0)
-
-
 def _k0(rho2: np.ndarray, root: np.ndarray, m: float) -> np.ndarray:
     """(1 - (1 - u)^(m + 1)) / u at u = rho^2 (``root`` = sqrt(1 - u), computed without
     cancellation), its limit m + 1 at u = 0. For m = 1/2 (n = 1, the default exponent) with
@@ -106,32 +101,10 @@ def _k0(rho2: np.ndarray, root: np.ndarray, m: float) -> np.ndarray:
     return np.where(rho2 > 1e-300, k, m + 1.0)
 
 
-def _k1(rho2: np.ndarray, m: float, K1: float, root: np.ndarray | None = None) -> np.ndarray:
-    """``int_0^rho t^2 (1 - t^2)^m dt / rho^3`` at u = rho^2 (1/3 at 0): an incomplete beta
-    function, or for m = 1/2 (n = 1, the default exponent) its elementary form
-    ``(asin(rho) - rho sqrt(1 - rho^2) (1 - 2 rho^2)) / 8`` (half the cost of ``betainc``;
-    ``root``, if given, is sqrt(1 - rho^2) computed without cancellation)."""
-    rho2 = np.clip(rho2, 0.0, 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = np.sqrt(rho2)
-        if m == 0.5:
-            root = np.sqrt(1.0 - rho2) if root is None else root
-            k = (np.arcsin(rho) - rho * root * (1.0 - 2.0 * rho2)) / (8.0 * rho2 * rho)
-        else:
-            k = K1 * betainc(1.5, m + 1.0, rho2) / (rho2 * rho)
-    # for (m + 1) rho^2 below 1e-3 (where the elementary form cancels), the binomial series'
-    # first three terms (the fourth, m^3 rho^6 / 54, is under 2e-11 there)
-    small = ~((m + 1.0) * rho2 > 1e-3)
-    if small.any():
-        u = rho2[small]
-        k[small] = 1.0 / 3.0 - m * u / 5.0 + m * (m - 1.0) / 2.0 * u * u / 7.0
-    return k
-
-
-def _chord_sums(p, rq, psi1, psi2, fx, fy, Ex, Ey, panels: int, m: float, K1: float):
-    """Along chords (E,) at signed distance p from the centre (rq = sqrt(1 - p^2)), from
-    psi1 to psi2 (s = rq sin(psi)), foot (fx, fy), direction (Ex, Ey): ``int k0 ds`` and ``int
-    (f + s E) k1 ds`` by ``NODES``-point Gauss-Legendre on ``panels`` equal panels in psi."""
+def _chord_sums(p, rq, psi1, psi2, panels: int, m: float):
+    """Along chords (E,) at signed distance p from the centre (rq = sqrt(1 - p^2)), from psi1 to
+    psi2 (s = rq sin(psi)): ``int k0(p^2 + s^2) ds`` and ``int (1 - p^2 - s^2)^(m + 1) ds`` by
+    ``NODES``-point Gauss-Legendre on ``panels`` equal panels in psi."""
     x, w = _GL
     x = ((np.arange(panels)[:, None] + 0.5 * (x + 1.0)) / panels * 2.0 - 1.0).ravel()
     w = np.tile(w, panels) / panels
@@ -142,32 +115,27 @@ def _chord_sums(p, rq, psi1, psi2, fx, fy, Ex, Ey, panels: int, m: float, K1: fl
     rho2 = p[:, None] ** 2 + s * s
     root = rq[:, None] * cos  # sqrt(1 - rho^2), cos(psi) >= 0 on the chord
     ds = (half[:, None] * w) * root  # ds = sqrt(q) cos(psi) dpsi
-    k0 = _k0(rho2, root, m)
-    k1 = _k1(rho2, m, K1, root) * ds
-    return (np.sum(k0 * ds, axis=1), np.sum((fx[:, None] + s * Ex[:, None]) * k1, axis=1),
-            np.sum((fy[:, None] + s * Ey[:, None]) * k1, axis=1))
+    lift = root * root * root if m == 0.5 else root ** (2.0 * m + 2.0)  # (1 - rho^2)^(m + 1)
+    return np.sum(_k0(rho2, root, m) * ds, axis=1), np.sum(lift * ds, axis=1)
 
 
 def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
-    """Signed integral (...,) of (1 - rho^2)^m over the unit disc inside triangle(0, a, b), and
-    its first moment (..., 2), for edges a -> b (..., 2) in disc coordinates."""
-    n2, K1 = _radial_constants(m)
+    """For edges a -> b (..., 2) in disc coordinates: the signed integral (...,) of (1 - rho^2)^m
+    over the unit disc inside triangle(0, a, b), and the edge's term (..., 2) of the first
+    moment: summed over a closed polygon's edges, these give the polygon's integral and first
+    moment over its part inside the disc (with the sign of its orientation, as its area).
+
+    The moment by the divergence theorem: x (1 - rho^2)^m = -grad (1 - rho^2)^(m + 1) / (n + 2),
+    and (1 - rho^2)^(m + 1) is 0 on the rim, so a region's first moment is -1 / (n + 2) times
+    the line integral of (1 - rho^2)^(m + 1) times the outward normal along its edges' chords
+    inside the disc (no sector term, no incomplete beta function)."""
+    n2 = 2.0 * m + 2.0
     ax, ay, bx, by, p1x, p1y, p2x, p2y = disc_chord(a, b)
-
-    def unit(x, y):
-        r = np.maximum(np.hypot(x, y), 1e-300)
-        return x / r, y / r
-
     # the sectors a -> p1 and p2 -> b (radius 1)
     s_a = np.arctan2(ax * p1y - p1x * ay, ax * p1x + ay * p1y)
     s_b = np.arctan2(p2x * by - bx * p2y, p2x * bx + p2y * by)
     m0 = (s_a + s_b) / n2
-    ux, uy = unit(ax, ay)
-    v1x, v1y = unit(p1x, p1y)
-    v2x, v2y = unit(p2x, p2y)
-    wx, wy = unit(bx, by)
-    m1x = K1 * ((v1y - uy) + (wy - v2y))
-    m1y = K1 * ((ux - v1x) + (v2x - wx))
+    m1 = np.zeros(m0.shape + (2,))
     # the chord p1 -> p2 inside the disc
     ex, ey = p2x - p1x, p2y - p1y
     L = np.hypot(ex, ey)
@@ -179,9 +147,7 @@ def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
         p = P1x * Ey - P1y * Ex  # signed distance of the line from the centre
         s1 = P1x * Ex + P1y * Ey
         s2 = s1 + Ln
-        fx, fy = P1x - s1 * Ex, P1y - s1 * Ey  # the foot of the perpendicular
-        q = np.maximum(1.0 - p * p, 0.0)
-        rq = np.sqrt(q)
+        rq = np.sqrt(np.maximum(1.0 - p * p, 0.0))
         with np.errstate(divide="ignore", invalid="ignore"):
             psi1 = np.arcsin(np.clip(np.where(rq > 0, s1 / rq, 0.0), -1.0, 1.0))
             psi2 = np.arcsin(np.clip(np.where(rq > 0, s2 / rq, 0.0), -1.0, 1.0))
@@ -191,17 +157,16 @@ def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
         count = 1 + (math.sqrt(m + 1.0) * Ln / PANEL_SCALE).astype(int)
         groups = np.unique(count)
         if len(groups) == 1:
-            s0, s1x, s1y = _chord_sums(p, rq, psi1, psi2, fx, fy, Ex, Ey, int(groups[0]), m, K1)
+            s0, lift = _chord_sums(p, rq, psi1, psi2, int(groups[0]), m)
         else:
-            s0, s1x, s1y = np.empty(len(Ln)), np.empty(len(Ln)), np.empty(len(Ln))
+            s0, lift = np.empty(len(Ln)), np.empty(len(Ln))
             for panels in groups:
                 g = np.nonzero(count == panels)[0]
-                s0[g], s1x[g], s1y[g] = _chord_sums(p[g], rq[g], psi1[g], psi2[g], fx[g], fy[g], Ex[g], Ey[g],
-                                                    int(panels), m, K1)
+                s0[g], lift[g] = _chord_sums(p[g], rq[g], psi1[g], psi2[g], int(panels), m)
         m0[at] += p / n2 * s0
-        m1x[at] += p * s1x
-        m1y[at] += p * s1y
-    return m0, np.stack([m1x, m1y], axis=-1)
+        # outward normal of an edge a -> b of a polygon of positive orientation: (Ey, -Ex)
+        m1[at] = np.stack([-Ey * lift, Ex * lift], axis=-1) / n2
+    return m0, m1
 
 
 def _active(w: np.ndarray) -> np.ndarray:

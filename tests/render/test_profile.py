@@ -220,6 +220,39 @@ def test_the_chord_quadrature_holds_its_stated_error():
     assert worst <= profile.QUADRATURE_ERROR, worst
 
 
+def test_the_edge_terms_give_a_squares_integral_and_first_moment():
+    """Summed over a square's four edges, ``_edge_profile``'s terms are the square's integral of
+    (1 - rho^2)^m over its part inside the unit disc and that part's first moment (the moment
+    from the divergence theorem, no radial term), against nested ``scipy.integrate.quad`` over
+    the square clipped to the disc (rim crossings as the inner limits, 1e-13): within four
+    edges' ``QUADRATURE_ERROR`` of a pixel, the square being one pixel (the disc's 1 / R^2 for
+    R = 1 / side), for squares across the rim, inside, and holding the centre."""
+    from scipy import integrate
+
+    squares = [(-0.93, -0.31, 0.4), (0.55, 0.62, 0.45), (-0.2, 0.1, 0.3), (-0.15, -0.12, 0.3), (0.8, -0.05, 0.25),
+               (-1.02, -0.4, 0.6)]  # x0, y0, side
+    for m in (0.0, 0.15, 0.5, 1.5, 15.0, 50.0):
+        for x0, y0, h in squares:
+            c = np.array([(x0, y0), (x0 + h, y0), (x0 + h, y0 + h), (x0, y0 + h)])  # counter-clockwise
+            m0, m1 = profile._edge_profile(c, np.roll(c, -1, axis=0), m)
+
+            def part(fx):
+                def inner(x):
+                    r = math.sqrt(max(1.0 - x * x, 0.0))
+                    lo, hi = max(y0, -r), min(y0 + h, r)
+                    if hi <= lo:
+                        return 0.0
+                    return integrate.quad(lambda y: fx(x, y) * max(1.0 - x * x - y * y, 0.0) ** m, lo, hi,
+                                          epsabs=1e-13, epsrel=1e-11, limit=200)[0]
+                return integrate.quad(inner, max(x0, -1.0), min(x0 + h, 1.0), epsabs=1e-13, epsrel=1e-11,
+                                      limit=200)[0]
+
+            ref = [part(lambda x, y: 1.0), part(lambda x, y: x), part(lambda x, y: y)]
+            tol = 4 * profile.QUADRATURE_ERROR * h * h
+            got = [m0.sum(), m1[:, 0].sum(), m1[:, 1].sum()]
+            np.testing.assert_allclose(got, ref, rtol=0, atol=tol, err_msg=f"m = {m}, square {x0, y0, h}")
+
+
 def test_exponent_zero_is_the_covered_area_and_a_full_pixel_is_its_cosine(renderer):
     camera = CAMERAS["strongly-distorted"]
     C = sphere_at(camera, 200.4, 180.7, 9.0)
@@ -423,17 +456,6 @@ def test_cosine_frames_are_analytic_by_default_and_supersampled_on_request():
     assert ia.max() > 0 and not np.array_equal(ia, ib)
     # the same light: totals within the reference path's few % (its interpolation undershoots)
     assert abs(ia.sum() - ib.sum()) <= 0.05 * ia.sum()
-
-
-def test_the_first_moment_kernel_matches_the_incomplete_beta_function():
-    """``_k1``: the elementary form (n = 1) and the small-radius series against scipy's
-    betainc, to 1e-9 relative (where betainc itself is used, it is compared with itself)."""
-    from scipy.special import beta, betainc
-
-    u = np.geomspace(1e-6, 1.0, 3000)
-    for m in (0.5, 0.15, 3.0, 50.0):
-        K1 = 0.5 * beta(1.5, m + 1.0)
-        np.testing.assert_allclose(profile._k1(u, m, K1), K1 * betainc(1.5, m + 1.0, u) / u ** 1.5, rtol=1e-9)
 
 
 def test_a_far_sphere_holds_lamberts_two_thirds(renderer):
