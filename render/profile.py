@@ -268,6 +268,21 @@ def profile_image(camera, centres, radius, brightness, exponent, u0, v0, width, 
                           rows)[0]
 
 
+def _corner_distance_cdf(r: np.ndarray) -> np.ndarray:
+    """P(|y| <= r) for y uniform on the unit square [0, 1]^2 (the distance from a corner): the
+    area of the quarter disc of radius r inside the square."""
+    r = np.clip(np.asarray(r, float), 0.0, math.sqrt(2.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        outer = np.sqrt(np.maximum(r * r - 1.0, 0.0)) + r * r * (0.25 * math.pi - np.arccos(np.minimum(1.0, 1.0 / r)))
+    return np.where(r <= 1.0, 0.25 * math.pi * r * r, outer)
+
+
+#: cells of the lower Riemann sums of ``blurred_peak_bound`` (distance from the corner, position
+#: along the path): each cell takes the profile at its far end, so the sum is a lower bound at
+#: any count; these lose under 1 % of it (against 4x as many)
+PEAK_CELLS = (128, 128)
+
+
 def blurred_peak_bound(exponent: float, radius_px: float, path_px: float) -> float:
     """Lower bound on the peak of a cosine-profile marker's image blurred along a straight path
     of ``path_px`` (0: static), for a silhouette of radius ``radius_px`` (taken as a circle, as
@@ -277,25 +292,32 @@ def blurred_peak_bound(exponent: float, radius_px: float, path_px: float) -> flo
       of the path, so there are at most ``2 R' L + pi R'^2`` of them (R' = R + sqrt(2): the
       pixels are disjoint squares inside that neighbourhood), sharing the flux
       ``2 pi R^2 / (n + 2)`` of every instant;
-    - the pixel nearest the path's midpoint: while the centre is within s of the midpoint every
-      point of that pixel is within s + sqrt(2) of it, where the profile is at least
-      ``(1 - ((s + sqrt(2)) / R)^2)^(n/2)``; its mean over the path.
+    - the pixel Q holding the path's midpoint c: at the instant the centre is s along the path
+      from c, the profile at a point y of Q is at least P(|y - c| + |s|), P(d) = (1 - (d /
+      R)^2)^(n/2) falling with d; and the mean over Q of a falling function of |y - c| is least
+      when c is a corner of Q (the area of Q within r of c is at least the quarter disc's: it is
+      a sum over the four quadrants about c of concave functions of c's position, least at the
+      ends). So the bound is the mean over s and over y uniform in [0, 1]^2 of P(|y| + |s|), by
+      lower Riemann sums (``PEAK_CELLS``; the masses of |y| from ``_corner_distance_cdf``).
     """
-    from scipy.integrate import quad
-
     m = 0.5 * float(exponent)
     R, L = max(float(radius_px), 1e-9), max(float(path_px), 0.0)
     Rp = R + math.sqrt(2.0)
     mean = (2.0 * math.pi * R * R / (2.0 * m + 2.0)) / (2.0 * Rp * L + math.pi * Rp * Rp)
-    reach = R - math.sqrt(2.0)  # the pixel is wholly inside while the centre is within reach
-    if reach <= 0.0:
-        return min(1.0, mean)
-    f = lambda s: (1.0 - ((abs(s) + math.sqrt(2.0)) / R) ** 2) ** m if abs(s) < reach else 0.0
-    if L == 0.0:
-        line = f(0.0)
+    nr, ns = PEAK_CELLS
+    # only distances under R count (the profile is 0 beyond): the cells span |y| < min(sqrt 2, R)
+    # and |s| < min(L / 2, R), a cell of s carrying its share of the path's L / 2
+    edges = np.linspace(0.0, min(math.sqrt(2.0), R), nr + 1)
+    mass = np.diff(_corner_distance_cdf(edges))  # (nr,)
+    if L > 0.0:
+        reach = min(0.5 * L, R)
+        s = reach * np.arange(1, ns + 1) / ns  # the cells' far ends
+        share = reach / ns / (0.5 * L)
     else:
-        line = quad(f, -0.5 * L, 0.5 * L, points=[0.0] + [x for x in (-reach, reach) if abs(x) < 0.5 * L],
-                    limit=200)[0] / L
+        s, share = np.zeros(1), 1.0
+    d = (edges[1:, None] + s[None, :]) / R
+    profile = np.where(d < 1.0, np.maximum(1.0 - d * d, 0.0) ** m, 0.0)
+    line = float(np.sum(mass[:, None] * profile) * share)
     return min(1.0, max(mean, line))
 
 

@@ -395,20 +395,26 @@ def test_a_moving_marker_matches_a_dense_time_reference(renderer, name, diameter
 
 def test_instants_follow_the_bound_and_the_peak_bound_holds():
     assert profile.profile_instants(0.0, 3.0, 1.0, TIME_BUDGET, COVERAGE_SLOPE_VARIATION) == 1
-    for L, R, n in [(1.3, 2.4, 1.0), (10.0, 1.5, 1.0), (40.0, 20.0, 4.0), (3.0, 6.0, 30.0)]:
+    for L, R, n in [(1.3, 2.4, 1.0), (10.0, 1.5, 1.0), (40.0, 20.0, 4.0), (3.0, 6.0, 30.0), (2.0, 8.0, 100.0)]:
         k = profile.profile_instants(L, R, n, TIME_BUDGET, COVERAGE_SLOPE_VARIATION)
         peak = profile.blurred_peak_bound(n, R, L)
         V = COVERAGE_SLOPE_VARIATION
         assert L * V / (8 * k * k) <= TIME_BUDGET * peak < L * V / (8 * (k - 1) ** 2)
-    # the peak bound is below the true blurred peak (pinhole, a dense-time render of the profile)
+    # the peak bound is below the true blurred peak (pinhole, a dense-time render of the profile),
+    # the path's midpoint anywhere in a pixel and on a pixel corner (the bound's worst case)
     camera = CAMERAS["pinhole"]
-    for diameter, L, n in [(3.0, 0.0, 1.0), (3.0, 6.0, 1.0), (12.0, 5.0, 4.0), (30.0, 2.0, 30.0)]:
-        start = sphere_at(camera, 640.3, 511.8, diameter / 2)
-        s = (np.arange(64) + 0.5) / 64
-        C = start + (L / camera.fx_px * start[2]) * s[:, None] * np.array([1.0, 0.0, 0.0])
-        img = _render(renderer := Renderer(), camera, C[:, None, :], n)
+    renderer = Renderer()
+    try:
+        for diameter, L, n in [(3.0, 0.0, 1.0), (3.0, 6.0, 1.0), (12.0, 5.0, 4.0), (30.0, 2.0, 30.0), (4.8, 1.3, 1.0),
+                               (3.0, 20.0, 1.0), (16.0, 3.0, 100.0), (40.0, 0.0, 100.0)]:
+            for mid in ((640.3 + L / 2, 511.8), (640.5, 511.5)):
+                start = sphere_at(camera, mid[0] - L / 2, mid[1], diameter / 2)
+                s = (np.arange(64) + 0.5) / 64
+                C = start + (L / camera.fx_px * start[2]) * s[:, None] * np.array([1.0, 0.0, 0.0])
+                img = _render(renderer, camera, C[:, None, :], n)
+                assert profile.blurred_peak_bound(n, diameter / 2, L) <= img.max(), (diameter, L, n, mid)
+    finally:
         renderer.close()
-        assert profile.blurred_peak_bound(n, diameter / 2, L) <= img.max()
 
 
 # --- the rolling shutter ------------------------------------------------------------------------
