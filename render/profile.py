@@ -72,6 +72,16 @@ QUADRATURE_ERROR = 1e-6
 #: a chord is cut into panels no longer than this times 1 / sqrt(m + 1) (disc units)
 PANEL_SCALE = 0.5
 
+#: the weight's share of a pixel's error (a fraction of its value): where ``weight_error_bound``
+#: of a pixel is above it, W is taken on k x k sub-cells of the pixel, k from the bound (which
+#: falls as the cells' squared diameter). The spatial half of the issue's 0.2 %, 1e-3, less the
+#: lens's chords and density (``coverage.lens_error_bound``, at most 7.6e-4 in the corner of a
+#: k1 = -0.28 lens) and the quadrature (4 ``QUADRATURE_ERROR``) leaves 2.4e-4
+WEIGHT_BUDGET = 2e-4
+#: the most sub-cells a pixel axis gets (k = 5 meets ``WEIGHT_BUDGET`` at n = 100 in the corner
+#: of a 1280 x 1024 image at f = 600 px through k1 = -0.28)
+MAX_CELLS = 16
+
 _GL = np.polynomial.legendre.leggauss(NODES)
 
 
@@ -178,6 +188,104 @@ def _active(w: np.ndarray) -> np.ndarray:
     return anyc | near | holds
 
 
+def _quad_weight_bounds(c: np.ndarray, m: float, logdet: np.ndarray | None) -> np.ndarray:
+    """``weight_error_bound`` of each quadrilateral (...,) with normalised corners ``c`` (..., 4,
+    2) in order around it, and through a lens ln det J at them (..., 4): half W's largest second
+    derivative (relative) times the region's second moment (at most d^2 / 3, d the larger
+    diagonal), times the most W can grow over it (exp(m d)), plus the lens's cross term
+    |grad ln W| |grad ln det J| d^2 (the slope of ln det J from its differences along the edges)."""
+    d = np.maximum(np.linalg.norm(c[..., 2, :] - c[..., 0, :], axis=-1), np.linalg.norm(c[..., 3, :] - c[..., 1, :], axis=-1))
+    t = np.sum(c * c, axis=-1)
+    t_hi = t.max(axis=-1)  # |x|^2 is convex: its largest value on the quadrilateral is at a corner
+    t_lo = np.maximum(np.sqrt(t.min(axis=-1)) - d, 0.0) ** 2  # every point within d of every corner
+    curv = 4.0 * m * (m + 1.0) * t_hi / (1.0 + t_lo) ** 2 + 2.0 * m / (1.0 + t_lo)
+    bound = 0.5 * (d * d / 3.0) * curv * np.exp(m * d)
+    if logdet is not None:
+        side = np.linalg.norm(np.roll(c, -1, axis=-2) - c, axis=-1)
+        grad_j = np.max(np.abs(np.roll(logdet, -1, axis=-1) - logdet) / side, axis=-1)
+        bound = bound + 2.0 * m * np.sqrt(t_hi) / (1.0 + t_lo) * grad_j * d * d
+    return bound
+
+
+def _may_exceed(camera, c: np.ndarray, m: float) -> bool:
+    """Whether any pixel of the corner grids ``c`` (..., R+1, C+1, 2) may have a weight bound above
+    ``WEIGHT_BUDGET``: through an undistorted camera every pixel's diagonal is d = sqrt(fx^-2 +
+    fy^-2) (normalised), so the grid's largest |x|^2 with t_lo = 0 bounds every pixel's
+    ``_quad_weight_bounds`` at once (cheap); through a lens the pixels' own bounds decide."""
+    if camera.has_distortion:
+        return True
+    d = math.hypot(1.0 / camera.fx_px, 1.0 / camera.fy_px)
+    t_hi = float(np.max(c[..., 0] * c[..., 0] + c[..., 1] * c[..., 1]))
+    return 0.5 * (d * d / 3.0) * (4.0 * m * (m + 1.0) * t_hi + 2.0 * m) * math.exp(m * d) > WEIGHT_BUDGET
+
+
+def _grid_weight_bounds(camera, c: np.ndarray, m: float) -> np.ndarray:
+    """``_quad_weight_bounds`` of every pixel (..., R, C) of a corner grid ``c`` (..., R+1, C+1, 2)
+    (normalised), from slices of the grid: the same arithmetic, each corner's terms once."""
+    d = np.maximum(np.linalg.norm(c[..., 1:, 1:, :] - c[..., :-1, :-1, :], axis=-1),
+                   np.linalg.norm(c[..., 1:, :-1, :] - c[..., :-1, 1:, :], axis=-1))
+    t = np.sum(c * c, axis=-1)
+    corners4 = (t[..., :-1, :-1], t[..., :-1, 1:], t[..., 1:, 1:], t[..., 1:, :-1])
+    t_hi = np.maximum(np.maximum(corners4[0], corners4[1]), np.maximum(corners4[2], corners4[3]))
+    t_min = np.minimum(np.minimum(corners4[0], corners4[1]), np.minimum(corners4[2], corners4[3]))
+    t_lo = np.maximum(np.sqrt(t_min) - d, 0.0) ** 2
+    curv = 4.0 * m * (m + 1.0) * t_hi / (1.0 + t_lo) ** 2 + 2.0 * m / (1.0 + t_lo)
+    bound = 0.5 * (d * d / 3.0) * curv * np.exp(m * d)
+    if camera.has_distortion:
+        ld = _logdet(camera, c)
+        h = np.abs(np.diff(ld, axis=-1)) / np.linalg.norm(np.diff(c, axis=-2), axis=-1)  # (..., R+1, C)
+        v = np.abs(np.diff(ld, axis=-2)) / np.linalg.norm(np.diff(c, axis=-3), axis=-1)  # (..., R, C+1)
+        grad_j = np.maximum(np.maximum(h[..., :-1, :], h[..., 1:, :]), np.maximum(v[..., :, :-1], v[..., :, 1:]))
+        bound = bound + 2.0 * m * np.sqrt(t_hi) / (1.0 + t_lo) * grad_j * d * d
+    return bound
+
+
+def _bilinear(q: np.ndarray, k: int) -> np.ndarray:
+    """The (k+1) x (k+1) corners (..., k+1, k+1, 2) of the k x k sub-cells of quadrilaterals with
+    corners ``q`` (..., 4, 2) (top-left, top-right, bottom-right, bottom-left), by bilinear
+    interpolation: the sub-cells' straight edges tile each quadrilateral exactly, and the map
+    commutes with the affine change to disc coordinates."""
+    t = (np.arange(k + 1) / k)[:, None]
+    top = q[..., None, 0, :] * (1.0 - t) + q[..., None, 1, :] * t  # (..., k+1, 2) along the top edge
+    bottom = q[..., None, 3, :] * (1.0 - t) + q[..., None, 2, :] * t
+    return top[..., None, :, :] * (1.0 - t[:, None]) + bottom[..., None, :, :] * t[:, None]
+
+
+def _cells(grid: np.ndarray) -> np.ndarray:
+    """Each cell's four corners (..., R, C, 4, 2) of a corner grid (..., R+1, C+1, 2), in the
+    order of ``_quad_weight_bounds``."""
+    return np.stack([grid[..., :-1, :-1, :], grid[..., :-1, 1:, :], grid[..., 1:, 1:, :], grid[..., 1:, :-1, :]],
+                    axis=-2)
+
+
+def _logdet(camera, x: np.ndarray) -> np.ndarray | None:
+    return np.log(np.linalg.det(camera.distortion_jacobian(x))) if camera.has_distortion else None
+
+
+def weight_plan(camera, exponent: float, quads: np.ndarray, own: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """How many sub-cells a pixel axis needs for W's error to stay within ``WEIGHT_BUDGET``:
+    (k (P,) int, the bound (P,) with it) for pixels with normalised corners ``quads`` (P, 4, 2).
+    k = 1 where the pixel's own bound is within the budget; else k = ceil(sqrt(bound / budget))
+    (the bound falls as the squared diameter), raised until every sub-cell's own bound is
+    within it (or ``MAX_CELLS``). ``own``: the pixels' own bounds, if already known."""
+    m = 0.5 * float(exponent)
+    q = np.asarray(quads, float)
+    k = np.ones(len(q), int)
+    if m == 0.0 or not len(q):
+        return k, np.zeros(len(q))
+    bound = _quad_weight_bounds(q, m, _logdet(camera, q)) if own is None else np.array(own, float)
+    over = np.nonzero(bound > WEIGHT_BUDGET)[0]
+    k[over] = np.minimum(np.ceil(np.sqrt(bound[over] / WEIGHT_BUDGET)).astype(int), MAX_CELLS)
+    while len(over):
+        for kk in np.unique(k[over]):
+            g = over[k[over] == kk]
+            cells = _cells(_bilinear(q[g], int(kk)))
+            bound[g] = _quad_weight_bounds(cells, m, _logdet(camera, cells)).reshape(len(g), -1).max(axis=1)
+        over = over[(bound[over] > WEIGHT_BUDGET) & (k[over] < MAX_CELLS)]
+        k[over] += 1
+    return k, bound
+
+
 def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: float,
                 corners: np.ndarray) -> np.ndarray:
     """Each pixel's mean of cos(theta)^exponent over the pixel (0 off the sphere's image), for
@@ -236,8 +344,59 @@ def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: 
         mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
         xa = to_plane(mall[at] / whole[at][:, None])
         value = value * np.linalg.det(camera.distortion_jacobian(x)) / np.linalg.det(camera.distortion_jacobian(xa))
-    out[at] = np.clip(value / whole[at], 0.0, 1.0)
+    value = value / whole[at]
+    if m > 0.0 and _may_exceed(camera, corners, m):  # W on sub-cells where its bound is above the budget
+        own = _grid_weight_bounds(camera, corners, m)[at]
+        over = np.nonzero(own > WEIGHT_BUDGET)[0]
+        if len(over):
+            i, j = at[-2][over], at[-1][over]
+            sub = tuple(ix[over] for ix in lead)
+
+            def quad(grid):  # (P, 4, 2) corners of the pixels that need sub-cells
+                return np.stack([grid[sub + (i, j)], grid[sub + (i, j + 1)], grid[sub + (i + 1, j + 1)],
+                                 grid[sub + (i + 1, j)]], axis=1)
+
+            k, _ = weight_plan(camera, exponent, quad(corners), own[over])
+            wq = quad(w)
+            per = len(at[0])  # the silhouettes' terms by pixel (a single silhouette's are scalars)
+            sg, sx, sa, sb, sd = (np.broadcast_to(v, (per,) + np.shape(v)[len(np.shape(v)) - extra:])[over]
+                                  for v, extra in ((gg, 0), (xc, 1), (aa, 0), (bb, 0), (ddp, 0)))
+            for kk in np.unique(k[k > 1]):
+                g = np.nonzero(k == kk)[0]
+                value[over[g]] = _subdivided(camera, _bilinear(wq[g], int(kk)), m, sg[g], sx[g], sa[g], sb[g], sd[g])
+    out[at] = np.clip(value, 0.0, 1.0)
     return out
+
+
+def _subdivided(camera, w: np.ndarray, m: float, g: np.ndarray, xc: np.ndarray, aa, bb, ddp) -> np.ndarray:
+    """Pixels' mean profile with W (and through a lens det J) taken at each of their k x k
+    sub-cells' profile-weighted centroids: ``sum m0 W det J / sum area det J`` over the
+    sub-cells, from their corners ``w`` (P, k+1, k+1, 2) in disc coordinates (silhouettes by
+    pixel: ``g`` (P,) ``sphere_weights``, ``xc``, ``aa``, ``bb``, ``ddp`` its centre and A)."""
+    h0, h1 = _edge_profile(w[..., :, :-1, :], w[..., :, 1:, :], m)
+    v0, v1 = _edge_profile(w[..., :-1, :, :], w[..., 1:, :, :], m)
+    m0 = _per_pixel(h0, v0)
+    m1 = np.stack([_per_pixel(h1[..., 0], v1[..., 0]), _per_pixel(h1[..., 1], v1[..., 1])], axis=-1)
+    lens = camera.has_distortion
+    ha, hm = _cross_terms(w[..., :, :-1, :], w[..., :, 1:, :], lens)
+    va, vm = _cross_terms(w[..., :-1, :, :], w[..., 1:, :, :], lens)
+    whole = _per_pixel(ha, va)  # (P, k, k)
+    e = (slice(None), None, None)
+
+    def to_plane(c):
+        return np.stack([xc[e + (0,)] + c[..., 0] / aa[e] - c[..., 1] * bb[e] / (aa[e] * ddp[e]),
+                         xc[e + (1,)] + c[..., 1] / ddp[e]], axis=-1)
+
+    some = m0 > 1e-12 * np.abs(whole)  # a cell the disc misses (or under 1e-12 of it): left out
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = to_plane(np.where(some[..., None], m1 / np.where(some, m0, 1.0)[..., None], 0.0))
+    part = np.where(some, m0 * (g[e] / (1.0 + np.sum(x * x, axis=-1))) ** m, 0.0)
+    if lens:
+        mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
+        xa = to_plane(mall / whole[..., None])
+        part = part * np.linalg.det(camera.distortion_jacobian(x))
+        whole = whole * np.linalg.det(camera.distortion_jacobian(xa))
+    return part.sum(axis=(1, 2)) / whole.sum(axis=(1, 2))
 
 
 def profile_images(camera, centres: np.ndarray, radius: np.ndarray, brightness: np.ndarray, exponent: float,
@@ -344,32 +503,22 @@ def profile_instants(path_px: float, radius_px: float, exponent: float, budget: 
 def weight_error_bound(camera, exponent: float, u0: int, v0: int, width: int, height: int) -> float:
     """Largest error, as a fraction of a pixel's value (so also of a pixel, values being at
     most 1), from taking the weight W (and through a lens the density det J) at each region's
-    profile-weighted centroid, over the box's pixels.
+    profile-weighted centroid, over the box's pixels, with the sub-cells ``profile_box`` takes
+    where a pixel's own bound is above ``WEIGHT_BUDGET`` (``weight_plan``).
 
     The linear part of W's variation integrates to zero about that centroid; what is left is at
     most half W's largest second derivative times the region's second moment about it, at most
-    d^2 / 3 for a region of diameter d (the pixel's diagonal, normalised units: by Jung's theorem
-    the region lies in a disc of radius d / sqrt(3), and the second moment about the centroid is
-    at most that about the disc's centre): with t = |x|^2,
-    ``|D^2 W| / W <= 4 m (m + 1) t / (1 + t)^2 + 2 m / (1 + t)`` (m = n / 2), and W over the pixel
+    d^2 / 3 for a region of diameter d (the larger diagonal of the pixel or sub-cell, normalised
+    units: by Jung's theorem the region lies in a disc of radius d / sqrt(3), and the second
+    moment about the centroid is at most that about the disc's centre): with t = |x|^2,
+    ``|D^2 W| / W <= 4 m (m + 1) t / (1 + t)^2 + 2 m / (1 + t)`` (m = n / 2), and W over the cell
     within ``exp(m d)`` of its value at the centroid (``|grad ln W| = 2 m |x| / (1 + t) <= m``).
     Through a lens the density's own curvature is ``coverage.lens_error_bound``'s; the cross
-    term, ``|grad ln W| |grad ln det J| d^2``, is added here (det J's gradient from the box's
-    corner grid)."""
-    m = 0.5 * float(exponent)
-    if m == 0.0:
+    term, ``|grad ln W| |grad ln det J| d^2``, is added here (det J's slope from its differences
+    along the cell's edges). A pixel's error is at most the largest of its sub-cells' bounds
+    times its value (each sub-cell's error is its bound times its own part)."""
+    if float(exponent) == 0.0:
         return 0.0
     c = corner_grid(camera, np.array(u0), np.array(v0), width, height)
-    d = float(max(np.linalg.norm(c[1:, 1:] - c[:-1, :-1], axis=-1).max(),
-                  np.linalg.norm(c[1:, :-1] - c[:-1, 1:], axis=-1).max()))
-    t = np.sum(c * c, axis=-1)
-    t_lo, t_hi = float(t.min()), float(t.max())
-    curv = 4.0 * m * (m + 1.0) * t_hi / (1.0 + t_lo) ** 2 + 2.0 * m / (1.0 + t_lo)
-    grad_w = 2.0 * m * math.sqrt(t_hi) / (1.0 + t_lo)
-    bound = 0.5 * (d * d / 3.0) * curv * math.exp(m * d)
-    if camera.has_distortion and min(c.shape[:2]) >= 2:
-        det = np.log(np.linalg.det(camera.distortion_jacobian(c)))
-        step = float(min(np.linalg.norm(c[1:] - c[:-1], axis=-1).min(), np.linalg.norm(c[:, 1:] - c[:, :-1], axis=-1).min()))
-        grad_j = max(float(np.abs(np.diff(det, axis=0)).max()), float(np.abs(np.diff(det, axis=1)).max())) / step
-        bound += grad_w * grad_j * d * d
-    return bound
+    _, bound = weight_plan(camera, exponent, _cells(c).reshape(-1, 4, 2))
+    return float(bound.max())

@@ -268,8 +268,10 @@ def test_exponent_zero_is_the_covered_area_and_a_full_pixel_is_its_cosine(render
 
 
 # --- static, against adaptive quadrature (a few pixels, tight) ---------------------------------
-PIXEL_CASES = [  # exponent, radius px, centre (u, v): off-axis, a corner, the centre
-    (1.0, 10.0, (150.3, 120.7)), (0.3, 1.6, (1100.2, 900.6)), (30.0, 4.0, (600.1, 500.4)), (4.0, 20.0, (1000.6, 260.2))]
+PIXEL_CASES = [  # exponent, radius px, centre (u, v): off-axis, a corner, the centre; n = 60-100 in the
+    # corners, where W is taken on sub-cells (profile.weight_plan)
+    (1.0, 10.0, (150.3, 120.7)), (0.3, 1.6, (1100.2, 900.6)), (30.0, 4.0, (600.1, 500.4)), (4.0, 20.0, (1000.6, 260.2)),
+    (100.0, 10.0, (1225.3, 990.6)), (100.0, 25.0, (60.4, 45.2)), (60.0, 4.0, (30.2, 1000.7))]
 
 
 @pytest.mark.parametrize("name", list(CAMERAS))
@@ -291,6 +293,31 @@ def test_pixels_match_adaptive_quadrature_within_the_stated_bound(name):
             err = abs(img[v - v0, u - u0] - ref)
             assert err <= bound, (n, R, du, err, bound)
             assert err <= PIXEL_OF_PEAK * img.max(), (n, R, du, err)
+
+
+def test_the_weight_bound_is_within_its_budget_for_every_accepted_exponent():
+    """``weight_error_bound`` (with the sub-cells ``profile_box`` takes) within
+    ``profile.WEIGHT_BUDGET`` over the corners, edges and centre of both test cameras for
+    exponents up to the largest the scenario accepts (100), where each pixel's own bound is
+    over it in the corners (2e-3 and more at n = 100): the sub-cells are what meets it."""
+    from tracksynth.scene import load_scenario
+    from tracksynth.scene.errors import TracksynthError
+
+    load_scenario("default", **{"render.profile_exponent": 100.0})
+    with pytest.raises(TracksynthError, match="profile_exponent"):
+        load_scenario("default", **{"render.profile_exponent": 100.5})
+    for name, camera in CAMERAS.items():
+        W, H = camera.width_px, camera.height_px
+        boxes = [(0, 0), (W - 6, 0), (0, H - 6), (W - 6, H - 6), (W // 2 - 3, 0), (0, H // 2 - 3), (W // 2 - 3, H // 2 - 3)]
+        for n in (1.0, 10.0, 30.0, 60.0, 100.0):
+            worst = max(profile.weight_error_bound(camera, n, u0, v0, 6, 6) for u0, v0 in boxes)
+            assert worst <= profile.WEIGHT_BUDGET, (name, n, worst)
+        quads = profile._cells(coverage.corner_grid(camera, np.array(0), np.array(0), 6, 6)).reshape(-1, 4, 2)
+        k, bound = profile.weight_plan(camera, 100.0, quads)
+        own = profile._quad_weight_bounds(quads, 50.0, profile._logdet(camera, quads))
+        assert own.min() > 2e-3 and k.min() > 1 and bound.max() <= profile.WEIGHT_BUDGET
+        np.testing.assert_allclose(profile._grid_weight_bounds(camera, coverage.corner_grid(
+            camera, np.array(0), np.array(0), 6, 6), 50.0).ravel(), own, rtol=1e-12)
 
 
 # --- static, whole images against dense sampling ----------------------------------------------
