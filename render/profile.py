@@ -34,13 +34,16 @@ Construction (the area machinery of ``render.coverage``, one weight more):
    theorem a region's moment is a line integral of (1 - rho^2)^(m + 1) times the edge's normal
    along its chords inside the disc (at the same Gauss-Legendre nodes; in psi the integrand is
    cos(psi)^(n + 3)). The linear part of W's variation then integrates exactly, and what is left
-   is W's curvature times the region's second moment (``weight_error_bound``).
+   is W's curvature times the region's second moment (``weight_error_bound``), which falls as
+   the region's squared diameter: where it is over ``WEIGHT_BUDGET`` for a whole pixel, W is
+   taken on k x k sub-cells of it, k from the bound (``weight_plan``).
 
 So the error of a pixel is: the quadrature (``QUADRATURE_ERROR``, of the pixel), W's curvature
-(``weight_error_bound``: in the corner of a 1280 x 1024 image at f = 600-620 px, 1e-6 of a
-pixel at n = 1 (9e-6 through k1 = -0.28), 2.4e-4 at n = 30, and 2.7-4.6e-3 at n = 100, more than
-the 0.2 % budget; 1e-4 at n = 100 near the image centre), and through a lens ``coverage.lens_error_bound`` (chords and density, as for the
-flat profile; the profile is at most 1, so the area bounds bound it).
+(``weight_error_bound``: in the corner of a 1280 x 1024 image at f = 600-620 px, 9e-7 of a
+pixel's value at n = 1 (7e-6 through k1 = -0.28), 5e-5-1.1e-4 at n = 30 and 1.3e-4 at n = 100
+with the sub-cells, at most 1.6e-4 for every exponent up to 100; 2.4-3.6e-3 at n = 100 on whole
+pixels), and through a lens ``coverage.lens_error_bound`` (chords and density, as for the flat
+profile; the profile is at most 1, so the area bounds bound it).
 
 Overlaps (``profile_images``): where two spheres' images share a pixel, the pixel is resolved on
 ``coverage.OVERLAP_CELLS`` sub-cells as the flat path does, each sphere's profile integral exact
