@@ -29,16 +29,21 @@ Construction (the area machinery of ``render.coverage``, one weight more):
    the rim, where it vanishes as cos(psi)^(n + 3) (a polynomial for odd n); ``NODES``-point
    Gauss-Legendre in psi does the rest (its error: ``QUADRATURE_ERROR``).
 3. The weight W (and, through a lens, the pixel density det J, as ``render.coverage``) is taken
-   at each region's profile-weighted centroid, whose first moment is closed form the same way
-   (``int rho^2 (1 - rho^2)^m drho`` is an incomplete beta function): the linear part of W's
-   variation then integrates exactly, and what is left is W's curvature times the region's
-   second moment (``weight_error_bound``).
+   at each region's profile-weighted centroid. Its first moment needs no radial integral: x (1 -
+   rho^2)^m = -grad (1 - rho^2)^(m + 1) / (n + 2), which is 0 on the rim, so by the divergence
+   theorem a region's moment is a line integral of (1 - rho^2)^(m + 1) times the edge's normal
+   along its chords inside the disc (at the same Gauss-Legendre nodes; in psi the integrand is
+   cos(psi)^(n + 3)). The linear part of W's variation then integrates exactly, and what is left
+   is W's curvature times the region's second moment (``weight_error_bound``), which falls as
+   the region's squared diameter: where it is over ``WEIGHT_BUDGET`` for a whole pixel, W is
+   taken on k x k sub-cells of it, k from the bound (``weight_plan``).
 
 So the error of a pixel is: the quadrature (``QUADRATURE_ERROR``, of the pixel), W's curvature
-(``weight_error_bound``: in the corner of a 1280 x 1024 image at f = 600-620 px, 1e-6 of a
-pixel at n = 1 (9e-6 through k1 = -0.28), 2.4e-4 at n = 30, and 2.7-4.6e-3 at n = 100, more than
-the 0.2 % budget; 1e-4 at n = 100 near the image centre), and through a lens ``coverage.lens_error_bound`` (chords and density, as for the
-flat profile; the profile is at most 1, so the area bounds bound it).
+(``weight_error_bound``: in the corner of a 1280 x 1024 image at f = 600-620 px, 9e-7 of a
+pixel's value at n = 1 (7e-6 through k1 = -0.28), 5e-5-1.1e-4 at n = 30 and 1.3e-4 at n = 100
+with the sub-cells, at most 1.6e-4 for every exponent up to 100; 2.4-3.6e-3 at n = 100 on whole
+pixels), and through a lens ``coverage.lens_error_bound`` (chords and density, as for the flat
+profile; the profile is at most 1, so the area bounds bound it).
 
 Overlaps (``profile_images``): where two spheres' images share a pixel, the pixel is resolved on
 ``coverage.OVERLAP_CELLS`` sub-cells as the flat path does, each sphere's profile integral exact
@@ -55,8 +60,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import beta, betainc
-
 from .coverage import _cross_terms, _per_pixel, corner_grid, coverage_images, disc_chord, disc_reach
 
 #: Gauss-Legendre nodes per chord in the substituted variable psi (see the module docstring)
@@ -72,6 +75,16 @@ QUADRATURE_ERROR = 1e-6
 #: a chord is cut into panels no longer than this times 1 / sqrt(m + 1) (disc units)
 PANEL_SCALE = 0.5
 
+#: the weight's share of a pixel's error (a fraction of its value): where ``weight_error_bound``
+#: of a pixel is above it, W is taken on k x k sub-cells of the pixel, k from the bound (which
+#: falls as the cells' squared diameter). The spatial half of the issue's 0.2 %, 1e-3, less the
+#: lens's chords and density (``coverage.lens_error_bound``, at most 7.6e-4 in the corner of a
+#: k1 = -0.28 lens) and the quadrature (4 ``QUADRATURE_ERROR``) leaves 2.4e-4
+WEIGHT_BUDGET = 2e-4
+#: the most sub-cells a pixel axis gets (k = 5 meets ``WEIGHT_BUDGET`` at n = 100 in the corner
+#: of a 1280 x 1024 image at f = 600 px through k1 = -0.28)
+MAX_CELLS = 16
+
 _GL = np.polynomial.legendre.leggauss(NODES)
 
 
@@ -86,57 +99,56 @@ def sphere_weights(centres: np.ndarray, radius: np.ndarray, x0: np.ndarray) -> n
     return kappa / (r * r)
 
 
-def _radial_constants(m: float) -> tuple[float, float]:
-    """(n + 2, K1): the zeroth-moment divisor and ``int_0^1 rho^2 (1 - rho^2)^m drho``."""
-    return 2.0 * m + 2.0, 0.5 * beta(1.5, m + 1.0)
-
-
-def _k0(rho2: np.ndarray, one_minus: np.ndarray, m: float) -> np.ndarray:
-    """(1 - (1 - u)^(m + 1)) / u at u = rho^2 (``one_minus`` = 1 - u, computed without
-    cancellation), its limit m + 1 at u = 0."""
+def _k0(rho2: np.ndarray, root: np.ndarray, m: float) -> np.ndarray:
+    """(1 - (1 - u)^(m + 1)) / u at u = rho^2 (``root`` = sqrt(1 - u), computed without
+    cancellation), its limit m + 1 at u = 0. For m = 1/2 (n = 1, the default exponent) with
+    t = root: (1 - t^3) / (1 - t^2) = (1 + t + t^2) / (1 + t), all terms positive (no log, no
+    cancellation); otherwise through log1p(-u) (u < 1/2) or log(root^2), and expm1."""
+    if m == 0.5:
+        return (1.0 + root + root * root) / (1.0 + root)
     with np.errstate(divide="ignore", invalid="ignore"):
-        lg = np.where(rho2 < 0.5, np.log1p(-np.minimum(rho2, 0.5)), np.log(np.maximum(one_minus, 1e-300)))
+        lg = np.log1p(-np.minimum(rho2, 0.5))
+        far = rho2 >= 0.5
+        lg[far] = np.log(np.maximum(root[far] * root[far], 1e-300))
         k = -np.expm1((m + 1.0) * lg) / rho2
     return np.where(rho2 > 1e-300, k, m + 1.0)
 
 
-def _k1(rho2: np.ndarray, m: float, K1: float) -> np.ndarray:
-    """``int_0^rho t^2 (1 - t^2)^m dt / rho^3`` at u = rho^2 (1/3 at 0): an incomplete beta
-    function, or for m = 1/2 (n = 1, the default exponent) its elementary form
-    ``(asin(rho) - rho sqrt(1 - rho^2) (1 - 2 rho^2)) / 8`` (half the cost of ``betainc``)."""
-    rho2 = np.clip(rho2, 0.0, 1.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = np.sqrt(rho2)
-        if m == 0.5:
-            k = (np.arcsin(rho) - rho * np.sqrt(1.0 - rho2) * (1.0 - 2.0 * rho2)) / (8.0 * rho2 * rho)
-        else:
-            k = K1 * betainc(1.5, m + 1.0, rho2) / (rho2 * rho)
-    # for (m + 1) rho^2 below 1e-3 (where the elementary form cancels), the binomial series'
-    # first three terms (the fourth, m^3 rho^6 / 54, is under 2e-11 there)
-    series = 1.0 / 3.0 - m * rho2 / 5.0 + m * (m - 1.0) / 2.0 * rho2 * rho2 / 7.0
-    return np.where((m + 1.0) * rho2 > 1e-3, k, series)
+def _chord_sums(p, rq, psi1, psi2, panels: int, m: float):
+    """Along chords (E,) at signed distance p from the centre (rq = sqrt(1 - p^2)), from psi1 to
+    psi2 (s = rq sin(psi)): ``int k0(p^2 + s^2) ds`` and ``int (1 - p^2 - s^2)^(m + 1) ds`` by
+    ``NODES``-point Gauss-Legendre on ``panels`` equal panels in psi."""
+    x, w = _GL
+    x = ((np.arange(panels)[:, None] + 0.5 * (x + 1.0)) / panels * 2.0 - 1.0).ravel()
+    w = np.tile(w, panels) / panels
+    half = 0.5 * (psi2 - psi1)
+    psi = 0.5 * (psi1 + psi2)[:, None] + half[:, None] * x  # (E, panels * NODES)
+    sin, cos = np.sin(psi), np.cos(psi)
+    s = rq[:, None] * sin
+    rho2 = p[:, None] ** 2 + s * s
+    root = rq[:, None] * cos  # sqrt(1 - rho^2), cos(psi) >= 0 on the chord
+    ds = (half[:, None] * w) * root  # ds = sqrt(q) cos(psi) dpsi
+    lift = root * root * root if m == 0.5 else root ** (2.0 * m + 2.0)  # (1 - rho^2)^(m + 1)
+    return np.sum(_k0(rho2, root, m) * ds, axis=1), np.sum(lift * ds, axis=1)
 
 
 def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
-    """Signed integral (...,) of (1 - rho^2)^m over the unit disc inside triangle(0, a, b), and
-    its first moment (..., 2), for edges a -> b (..., 2) in disc coordinates."""
-    n2, K1 = _radial_constants(m)
+    """For edges a -> b (..., 2) in disc coordinates: the signed integral (...,) of (1 - rho^2)^m
+    over the unit disc inside triangle(0, a, b), and the edge's term (..., 2) of the first
+    moment: summed over a closed polygon's edges, these give the polygon's integral and first
+    moment over its part inside the disc (with the sign of its orientation, as its area).
+
+    The moment by the divergence theorem: x (1 - rho^2)^m = -grad (1 - rho^2)^(m + 1) / (n + 2),
+    and (1 - rho^2)^(m + 1) is 0 on the rim, so a region's first moment is -1 / (n + 2) times
+    the line integral of (1 - rho^2)^(m + 1) times the outward normal along its edges' chords
+    inside the disc (no sector term, no incomplete beta function)."""
+    n2 = 2.0 * m + 2.0
     ax, ay, bx, by, p1x, p1y, p2x, p2y = disc_chord(a, b)
-
-    def unit(x, y):
-        r = np.maximum(np.hypot(x, y), 1e-300)
-        return x / r, y / r
-
     # the sectors a -> p1 and p2 -> b (radius 1)
     s_a = np.arctan2(ax * p1y - p1x * ay, ax * p1x + ay * p1y)
     s_b = np.arctan2(p2x * by - bx * p2y, p2x * bx + p2y * by)
     m0 = (s_a + s_b) / n2
-    ux, uy = unit(ax, ay)
-    v1x, v1y = unit(p1x, p1y)
-    v2x, v2y = unit(p2x, p2y)
-    wx, wy = unit(bx, by)
-    m1x = K1 * ((v1y - uy) + (wy - v2y))
-    m1y = K1 * ((ux - v1x) + (v2x - wx))
+    m1 = np.zeros(m0.shape + (2,))
     # the chord p1 -> p2 inside the disc
     ex, ey = p2x - p1x, p2y - p1y
     L = np.hypot(ex, ey)
@@ -148,30 +160,26 @@ def _edge_profile(a: np.ndarray, b: np.ndarray, m: float):
         p = P1x * Ey - P1y * Ex  # signed distance of the line from the centre
         s1 = P1x * Ex + P1y * Ey
         s2 = s1 + Ln
-        fx, fy = P1x - s1 * Ex, P1y - s1 * Ey  # the foot of the perpendicular
-        q = np.maximum(1.0 - p * p, 0.0)
-        rq = np.sqrt(q)
+        rq = np.sqrt(np.maximum(1.0 - p * p, 0.0))
         with np.errstate(divide="ignore", invalid="ignore"):
             psi1 = np.arcsin(np.clip(np.where(rq > 0, s1 / rq, 0.0), -1.0, 1.0))
             psi2 = np.arcsin(np.clip(np.where(rq > 0, s2 / rq, 0.0), -1.0, 1.0))
         # panels: the integrand's scale along a chord is about 1 / sqrt(m + 1) (k0 falls from m + 1
-        # to 1 / rho^2 within it), so the longest chord is cut into pieces of half that
-        panels = 1 + int(math.sqrt(m + 1.0) * float(Ln.max()) / PANEL_SCALE)
-        x, w = _GL
-        x = ((np.arange(panels)[:, None] + 0.5 * (x + 1.0)) / panels * 2.0 - 1.0).ravel()
-        w = np.tile(w, panels) / panels
-        half = 0.5 * (psi2 - psi1)
-        psi = 0.5 * (psi1 + psi2)[:, None] + half[:, None] * x  # (E, panels * NODES)
-        sin, cos = np.sin(psi), np.cos(psi)
-        s = rq[:, None] * sin
-        rho2 = p[:, None] ** 2 + s * s
-        one_minus = q[:, None] * cos * cos
-        ds = (half[:, None] * w) * rq[:, None] * cos  # ds = sqrt(q) cos(psi) dpsi
-        m0[at] += p / n2 * np.sum(_k0(rho2, one_minus, m) * ds, axis=1)
-        k1 = _k1(rho2, m, K1) * ds
-        m1x[at] += p * np.sum((fx[:, None] + s * Ex[:, None]) * k1, axis=1)
-        m1y[at] += p * np.sum((fy[:, None] + s * Ey[:, None]) * k1, axis=1)
-    return m0, np.stack([m1x, m1y], axis=-1)
+        # to 1 / rho^2 within it), so each chord is cut into pieces no longer than half that; the
+        # chords are done in groups of one panel count
+        count = 1 + (math.sqrt(m + 1.0) * Ln / PANEL_SCALE).astype(int)
+        groups = np.unique(count)
+        if len(groups) == 1:
+            s0, lift = _chord_sums(p, rq, psi1, psi2, int(groups[0]), m)
+        else:
+            s0, lift = np.empty(len(Ln)), np.empty(len(Ln))
+            for panels in groups:
+                g = np.nonzero(count == panels)[0]
+                s0[g], lift[g] = _chord_sums(p[g], rq[g], psi1[g], psi2[g], int(panels), m)
+        m0[at] += p / n2 * s0
+        # outward normal of an edge a -> b of a polygon of positive orientation: (Ey, -Ex)
+        m1[at] = np.stack([-Ey * lift, Ex * lift], axis=-1) / n2
+    return m0, m1
 
 
 def _active(w: np.ndarray) -> np.ndarray:
@@ -181,6 +189,104 @@ def _active(w: np.ndarray) -> np.ndarray:
     inner, near, holds = disc_reach(w)
     anyc = inner[..., :-1, :-1] | inner[..., :-1, 1:] | inner[..., 1:, :-1] | inner[..., 1:, 1:]
     return anyc | near | holds
+
+
+def _quad_weight_bounds(c: np.ndarray, m: float, logdet: np.ndarray | None) -> np.ndarray:
+    """``weight_error_bound`` of each quadrilateral (...,) with normalised corners ``c`` (..., 4,
+    2) in order around it, and through a lens ln det J at them (..., 4): half W's largest second
+    derivative (relative) times the region's second moment (at most d^2 / 3, d the larger
+    diagonal), times the most W can grow over it (exp(m d)), plus the lens's cross term
+    |grad ln W| |grad ln det J| d^2 (the slope of ln det J from its differences along the edges)."""
+    d = np.maximum(np.linalg.norm(c[..., 2, :] - c[..., 0, :], axis=-1), np.linalg.norm(c[..., 3, :] - c[..., 1, :], axis=-1))
+    t = np.sum(c * c, axis=-1)
+    t_hi = t.max(axis=-1)  # |x|^2 is convex: its largest value on the quadrilateral is at a corner
+    t_lo = np.maximum(np.sqrt(t.min(axis=-1)) - d, 0.0) ** 2  # every point within d of every corner
+    curv = 4.0 * m * (m + 1.0) * t_hi / (1.0 + t_lo) ** 2 + 2.0 * m / (1.0 + t_lo)
+    bound = 0.5 * (d * d / 3.0) * curv * np.exp(m * d)
+    if logdet is not None:
+        side = np.linalg.norm(np.roll(c, -1, axis=-2) - c, axis=-1)
+        grad_j = np.max(np.abs(np.roll(logdet, -1, axis=-1) - logdet) / side, axis=-1)
+        bound = bound + 2.0 * m * np.sqrt(t_hi) / (1.0 + t_lo) * grad_j * d * d
+    return bound
+
+
+def _may_exceed(camera, c: np.ndarray, m: float) -> bool:
+    """Whether any pixel of the corner grids ``c`` (..., R+1, C+1, 2) may have a weight bound above
+    ``WEIGHT_BUDGET``: through an undistorted camera every pixel's diagonal is d = sqrt(fx^-2 +
+    fy^-2) (normalised), so the grid's largest |x|^2 with t_lo = 0 bounds every pixel's
+    ``_quad_weight_bounds`` at once (cheap); through a lens the pixels' own bounds decide."""
+    if camera.has_distortion:
+        return True
+    d = math.hypot(1.0 / camera.fx_px, 1.0 / camera.fy_px)
+    t_hi = float(np.max(c[..., 0] * c[..., 0] + c[..., 1] * c[..., 1]))
+    return 0.5 * (d * d / 3.0) * (4.0 * m * (m + 1.0) * t_hi + 2.0 * m) * math.exp(m * d) > WEIGHT_BUDGET
+
+
+def _grid_weight_bounds(camera, c: np.ndarray, m: float) -> np.ndarray:
+    """``_quad_weight_bounds`` of every pixel (..., R, C) of a corner grid ``c`` (..., R+1, C+1, 2)
+    (normalised), from slices of the grid: the same arithmetic, each corner's terms once."""
+    d = np.maximum(np.linalg.norm(c[..., 1:, 1:, :] - c[..., :-1, :-1, :], axis=-1),
+                   np.linalg.norm(c[..., 1:, :-1, :] - c[..., :-1, 1:, :], axis=-1))
+    t = np.sum(c * c, axis=-1)
+    corners4 = (t[..., :-1, :-1], t[..., :-1, 1:], t[..., 1:, 1:], t[..., 1:, :-1])
+    t_hi = np.maximum(np.maximum(corners4[0], corners4[1]), np.maximum(corners4[2], corners4[3]))
+    t_min = np.minimum(np.minimum(corners4[0], corners4[1]), np.minimum(corners4[2], corners4[3]))
+    t_lo = np.maximum(np.sqrt(t_min) - d, 0.0) ** 2
+    curv = 4.0 * m * (m + 1.0) * t_hi / (1.0 + t_lo) ** 2 + 2.0 * m / (1.0 + t_lo)
+    bound = 0.5 * (d * d / 3.0) * curv * np.exp(m * d)
+    if camera.has_distortion:
+        ld = _logdet(camera, c)
+        h = np.abs(np.diff(ld, axis=-1)) / np.linalg.norm(np.diff(c, axis=-2), axis=-1)  # (..., R+1, C)
+        v = np.abs(np.diff(ld, axis=-2)) / np.linalg.norm(np.diff(c, axis=-3), axis=-1)  # (..., R, C+1)
+        grad_j = np.maximum(np.maximum(h[..., :-1, :], h[..., 1:, :]), np.maximum(v[..., :, :-1], v[..., :, 1:]))
+        bound = bound + 2.0 * m * np.sqrt(t_hi) / (1.0 + t_lo) * grad_j * d * d
+    return bound
+
+
+def _bilinear(q: np.ndarray, k: int) -> np.ndarray:
+    """The (k+1) x (k+1) corners (..., k+1, k+1, 2) of the k x k sub-cells of quadrilaterals with
+    corners ``q`` (..., 4, 2) (top-left, top-right, bottom-right, bottom-left), by bilinear
+    interpolation: the sub-cells' straight edges tile each quadrilateral exactly, and the map
+    commutes with the affine change to disc coordinates."""
+    t = (np.arange(k + 1) / k)[:, None]
+    top = q[..., None, 0, :] * (1.0 - t) + q[..., None, 1, :] * t  # (..., k+1, 2) along the top edge
+    bottom = q[..., None, 3, :] * (1.0 - t) + q[..., None, 2, :] * t
+    return top[..., None, :, :] * (1.0 - t[:, None]) + bottom[..., None, :, :] * t[:, None]
+
+
+def _cells(grid: np.ndarray) -> np.ndarray:
+    """Each cell's four corners (..., R, C, 4, 2) of a corner grid (..., R+1, C+1, 2), in the
+    order of ``_quad_weight_bounds``."""
+    return np.stack([grid[..., :-1, :-1, :], grid[..., :-1, 1:, :], grid[..., 1:, 1:, :], grid[..., 1:, :-1, :]],
+                    axis=-2)
+
+
+def _logdet(camera, x: np.ndarray) -> np.ndarray | None:
+    return np.log(np.linalg.det(camera.distortion_jacobian(x))) if camera.has_distortion else None
+
+
+def weight_plan(camera, exponent: float, quads: np.ndarray, own: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """How many sub-cells a pixel axis needs for W's error to stay within ``WEIGHT_BUDGET``:
+    (k (P,) int, the bound (P,) with it) for pixels with normalised corners ``quads`` (P, 4, 2).
+    k = 1 where the pixel's own bound is within the budget; else k = ceil(sqrt(bound / budget))
+    (the bound falls as the squared diameter), raised until every sub-cell's own bound is
+    within it (or ``MAX_CELLS``). ``own``: the pixels' own bounds, if already known."""
+    m = 0.5 * float(exponent)
+    q = np.asarray(quads, float)
+    k = np.ones(len(q), int)
+    if m == 0.0 or not len(q):
+        return k, np.zeros(len(q))
+    bound = _quad_weight_bounds(q, m, _logdet(camera, q)) if own is None else np.array(own, float)
+    over = np.nonzero(bound > WEIGHT_BUDGET)[0]
+    k[over] = np.minimum(np.ceil(np.sqrt(bound[over] / WEIGHT_BUDGET)).astype(int), MAX_CELLS)
+    while len(over):
+        for kk in np.unique(k[over]):
+            g = over[k[over] == kk]
+            cells = _cells(_bilinear(q[g], int(kk)))
+            bound[g] = _quad_weight_bounds(cells, m, _logdet(camera, cells)).reshape(len(g), -1).max(axis=1)
+        over = over[(bound[over] > WEIGHT_BUDGET) & (k[over] < MAX_CELLS)]
+        k[over] += 1
+    return k, bound
 
 
 def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: float,
@@ -241,8 +347,59 @@ def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: 
         mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
         xa = to_plane(mall[at] / whole[at][:, None])
         value = value * np.linalg.det(camera.distortion_jacobian(x)) / np.linalg.det(camera.distortion_jacobian(xa))
-    out[at] = np.clip(value / whole[at], 0.0, 1.0)
+    value = value / whole[at]
+    if m > 0.0 and _may_exceed(camera, corners, m):  # W on sub-cells where its bound is above the budget
+        own = _grid_weight_bounds(camera, corners, m)[at]
+        over = np.nonzero(own > WEIGHT_BUDGET)[0]
+        if len(over):
+            i, j = at[-2][over], at[-1][over]
+            sub = tuple(ix[over] for ix in lead)
+
+            def quad(grid):  # (P, 4, 2) corners of the pixels that need sub-cells
+                return np.stack([grid[sub + (i, j)], grid[sub + (i, j + 1)], grid[sub + (i + 1, j + 1)],
+                                 grid[sub + (i + 1, j)]], axis=1)
+
+            k, _ = weight_plan(camera, exponent, quad(corners), own[over])
+            wq = quad(w)
+            per = len(at[0])  # the silhouettes' terms by pixel (a single silhouette's are scalars)
+            sg, sx, sa, sb, sd = (np.broadcast_to(v, (per,) + np.shape(v)[len(np.shape(v)) - extra:])[over]
+                                  for v, extra in ((gg, 0), (xc, 1), (aa, 0), (bb, 0), (ddp, 0)))
+            for kk in np.unique(k[k > 1]):
+                g = np.nonzero(k == kk)[0]
+                value[over[g]] = _subdivided(camera, _bilinear(wq[g], int(kk)), m, sg[g], sx[g], sa[g], sb[g], sd[g])
+    out[at] = np.clip(value, 0.0, 1.0)
     return out
+
+
+def _subdivided(camera, w: np.ndarray, m: float, g: np.ndarray, xc: np.ndarray, aa, bb, ddp) -> np.ndarray:
+    """Pixels' mean profile with W (and through a lens det J) taken at each of their k x k
+    sub-cells' profile-weighted centroids: ``sum m0 W det J / sum area det J`` over the
+    sub-cells, from their corners ``w`` (P, k+1, k+1, 2) in disc coordinates (silhouettes by
+    pixel: ``g`` (P,) ``sphere_weights``, ``xc``, ``aa``, ``bb``, ``ddp`` its centre and A)."""
+    h0, h1 = _edge_profile(w[..., :, :-1, :], w[..., :, 1:, :], m)
+    v0, v1 = _edge_profile(w[..., :-1, :, :], w[..., 1:, :, :], m)
+    m0 = _per_pixel(h0, v0)
+    m1 = np.stack([_per_pixel(h1[..., 0], v1[..., 0]), _per_pixel(h1[..., 1], v1[..., 1])], axis=-1)
+    lens = camera.has_distortion
+    ha, hm = _cross_terms(w[..., :, :-1, :], w[..., :, 1:, :], lens)
+    va, vm = _cross_terms(w[..., :-1, :, :], w[..., 1:, :, :], lens)
+    whole = _per_pixel(ha, va)  # (P, k, k)
+    e = (slice(None), None, None)
+
+    def to_plane(c):
+        return np.stack([xc[e + (0,)] + c[..., 0] / aa[e] - c[..., 1] * bb[e] / (aa[e] * ddp[e]),
+                         xc[e + (1,)] + c[..., 1] / ddp[e]], axis=-1)
+
+    some = m0 > 1e-12 * np.abs(whole)  # a cell the disc misses (or under 1e-12 of it): left out
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = to_plane(np.where(some[..., None], m1 / np.where(some, m0, 1.0)[..., None], 0.0))
+    part = np.where(some, m0 * (g[e] / (1.0 + np.sum(x * x, axis=-1))) ** m, 0.0)
+    if lens:
+        mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
+        xa = to_plane(mall / whole[..., None])
+        part = part * np.linalg.det(camera.distortion_jacobian(x))
+        whole = whole * np.linalg.det(camera.distortion_jacobian(xa))
+    return part.sum(axis=(1, 2)) / whole.sum(axis=(1, 2))
 
 
 def profile_images(camera, centres: np.ndarray, radius: np.ndarray, brightness: np.ndarray, exponent: float,
@@ -273,6 +430,21 @@ def profile_image(camera, centres, radius, brightness, exponent, u0, v0, width, 
                           rows)[0]
 
 
+def _corner_distance_cdf(r: np.ndarray) -> np.ndarray:
+    """P(|y| <= r) for y uniform on the unit square [0, 1]^2 (the distance from a corner): the
+    area of the quarter disc of radius r inside the square."""
+    r = np.clip(np.asarray(r, float), 0.0, math.sqrt(2.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        outer = np.sqrt(np.maximum(r * r - 1.0, 0.0)) + r * r * (0.25 * math.pi - np.arccos(np.minimum(1.0, 1.0 / r)))
+    return np.where(r <= 1.0, 0.25 * math.pi * r * r, outer)
+
+
+#: cells of the lower Riemann sums of ``blurred_peak_bound`` (distance from the corner, position
+#: along the path): each cell takes the profile at its far end, so the sum is a lower bound at
+#: any count; these lose under 1 % of it (against 4x as many)
+PEAK_CELLS = (128, 128)
+
+
 def blurred_peak_bound(exponent: float, radius_px: float, path_px: float) -> float:
     """Lower bound on the peak of a cosine-profile marker's image blurred along a straight path
     of ``path_px`` (0: static), for a silhouette of radius ``radius_px`` (taken as a circle, as
@@ -282,25 +454,32 @@ def blurred_peak_bound(exponent: float, radius_px: float, path_px: float) -> flo
       of the path, so there are at most ``2 R' L + pi R'^2`` of them (R' = R + sqrt(2): the
       pixels are disjoint squares inside that neighbourhood), sharing the flux
       ``2 pi R^2 / (n + 2)`` of every instant;
-    - the pixel nearest the path's midpoint: while the centre is within s of the midpoint every
-      point of that pixel is within s + sqrt(2) of it, where the profile is at least
-      ``(1 - ((s + sqrt(2)) / R)^2)^(n/2)``; its mean over the path.
+    - the pixel Q holding the path's midpoint c: at the instant the centre is s along the path
+      from c, the profile at a point y of Q is at least P(|y - c| + |s|), P(d) = (1 - (d /
+      R)^2)^(n/2) falling with d; and the mean over Q of a falling function of |y - c| is least
+      when c is a corner of Q (the area of Q within r of c is at least the quarter disc's: it is
+      a sum over the four quadrants about c of concave functions of c's position, least at the
+      ends). So the bound is the mean over s and over y uniform in [0, 1]^2 of P(|y| + |s|), by
+      lower Riemann sums (``PEAK_CELLS``; the masses of |y| from ``_corner_distance_cdf``).
     """
-    from scipy.integrate import quad
-
     m = 0.5 * float(exponent)
     R, L = max(float(radius_px), 1e-9), max(float(path_px), 0.0)
     Rp = R + math.sqrt(2.0)
     mean = (2.0 * math.pi * R * R / (2.0 * m + 2.0)) / (2.0 * Rp * L + math.pi * Rp * Rp)
-    reach = R - math.sqrt(2.0)  # the pixel is wholly inside while the centre is within reach
-    if reach <= 0.0:
-        return min(1.0, mean)
-    f = lambda s: (1.0 - ((abs(s) + math.sqrt(2.0)) / R) ** 2) ** m if abs(s) < reach else 0.0
-    if L == 0.0:
-        line = f(0.0)
+    nr, ns = PEAK_CELLS
+    # only distances under R count (the profile is 0 beyond): the cells span |y| < min(sqrt 2, R)
+    # and |s| < min(L / 2, R), a cell of s carrying its share of the path's L / 2
+    edges = np.linspace(0.0, min(math.sqrt(2.0), R), nr + 1)
+    mass = np.diff(_corner_distance_cdf(edges))  # (nr,)
+    if L > 0.0:
+        reach = min(0.5 * L, R)
+        s = reach * np.arange(1, ns + 1) / ns  # the cells' far ends
+        share = reach / ns / (0.5 * L)
     else:
-        line = quad(f, -0.5 * L, 0.5 * L, points=[0.0] + [x for x in (-reach, reach) if abs(x) < 0.5 * L],
-                    limit=200)[0] / L
+        s, share = np.zeros(1), 1.0
+    d = (edges[1:, None] + s[None, :]) / R
+    profile = np.where(d < 1.0, np.maximum(1.0 - d * d, 0.0) ** m, 0.0)
+    line = float(np.sum(mass[:, None] * profile) * share)
     return min(1.0, max(mean, line))
 
 
@@ -327,32 +506,22 @@ def profile_instants(path_px: float, radius_px: float, exponent: float, budget: 
 def weight_error_bound(camera, exponent: float, u0: int, v0: int, width: int, height: int) -> float:
     """Largest error, as a fraction of a pixel's value (so also of a pixel, values being at
     most 1), from taking the weight W (and through a lens the density det J) at each region's
-    profile-weighted centroid, over the box's pixels.
+    profile-weighted centroid, over the box's pixels, with the sub-cells ``profile_box`` takes
+    where a pixel's own bound is above ``WEIGHT_BUDGET`` (``weight_plan``).
 
     The linear part of W's variation integrates to zero about that centroid; what is left is at
     most half W's largest second derivative times the region's second moment about it, at most
-    d^2 / 3 for a region of diameter d (the pixel's diagonal, normalised units: by Jung's theorem
-    the region lies in a disc of radius d / sqrt(3), and the second moment about the centroid is
-    at most that about the disc's centre): with t = |x|^2,
-    ``|D^2 W| / W <= 4 m (m + 1) t / (1 + t)^2 + 2 m / (1 + t)`` (m = n / 2), and W over the pixel
+    d^2 / 3 for a region of diameter d (the larger diagonal of the pixel or sub-cell, normalised
+    units: by Jung's theorem the region lies in a disc of radius d / sqrt(3), and the second
+    moment about the centroid is at most that about the disc's centre): with t = |x|^2,
+    ``|D^2 W| / W <= 4 m (m + 1) t / (1 + t)^2 + 2 m / (1 + t)`` (m = n / 2), and W over the cell
     within ``exp(m d)`` of its value at the centroid (``|grad ln W| = 2 m |x| / (1 + t) <= m``).
     Through a lens the density's own curvature is ``coverage.lens_error_bound``'s; the cross
-    term, ``|grad ln W| |grad ln det J| d^2``, is added here (det J's gradient from the box's
-    corner grid)."""
-    m = 0.5 * float(exponent)
-    if m == 0.0:
+    term, ``|grad ln W| |grad ln det J| d^2``, is added here (det J's slope from its differences
+    along the cell's edges). A pixel's error is at most the largest of its sub-cells' bounds
+    times its value (each sub-cell's error is its bound times its own part)."""
+    if float(exponent) == 0.0:
         return 0.0
     c = corner_grid(camera, np.array(u0), np.array(v0), width, height)
-    d = float(max(np.linalg.norm(c[1:, 1:] - c[:-1, :-1], axis=-1).max(),
-                  np.linalg.norm(c[1:, :-1] - c[:-1, 1:], axis=-1).max()))
-    t = np.sum(c * c, axis=-1)
-    t_lo, t_hi = float(t.min()), float(t.max())
-    curv = 4.0 * m * (m + 1.0) * t_hi / (1.0 + t_lo) ** 2 + 2.0 * m / (1.0 + t_lo)
-    grad_w = 2.0 * m * math.sqrt(t_hi) / (1.0 + t_lo)
-    bound = 0.5 * (d * d / 3.0) * curv * math.exp(m * d)
-    if camera.has_distortion and min(c.shape[:2]) >= 2:
-        det = np.log(np.linalg.det(camera.distortion_jacobian(c)))
-        step = float(min(np.linalg.norm(c[1:] - c[:-1], axis=-1).min(), np.linalg.norm(c[:, 1:] - c[:, :-1], axis=-1).min()))
-        grad_j = max(float(np.abs(np.diff(det, axis=0)).max()), float(np.abs(np.diff(det, axis=1)).max())) / step
-        bound += grad_w * grad_j * d * d
-    return bound
+    _, bound = weight_plan(camera, exponent, _cells(c).reshape(-1, 4, 2))
+    return float(bound.max())

@@ -220,6 +220,39 @@ def test_the_chord_quadrature_holds_its_stated_error():
     assert worst <= profile.QUADRATURE_ERROR, worst
 
 
+def test_the_edge_terms_give_a_squares_integral_and_first_moment():
+    """Summed over a square's four edges, ``_edge_profile``'s terms are the square's integral of
+    (1 - rho^2)^m over its part inside the unit disc and that part's first moment (the moment
+    from the divergence theorem, no radial term), against nested ``scipy.integrate.quad`` over
+    the square clipped to the disc (rim crossings as the inner limits, 1e-13): within four
+    edges' ``QUADRATURE_ERROR`` of a pixel, the square being one pixel (the disc's 1 / R^2 for
+    R = 1 / side), for squares across the rim, inside, and holding the centre."""
+    from scipy import integrate
+
+    squares = [(-0.93, -0.31, 0.4), (0.55, 0.62, 0.45), (-0.2, 0.1, 0.3), (-0.15, -0.12, 0.3), (0.8, -0.05, 0.25),
+               (-1.02, -0.4, 0.6)]  # x0, y0, side
+    for m in (0.0, 0.15, 0.5, 1.5, 15.0, 50.0):
+        for x0, y0, h in squares:
+            c = np.array([(x0, y0), (x0 + h, y0), (x0 + h, y0 + h), (x0, y0 + h)])  # counter-clockwise
+            m0, m1 = profile._edge_profile(c, np.roll(c, -1, axis=0), m)
+
+            def part(fx):
+                def inner(x):
+                    r = math.sqrt(max(1.0 - x * x, 0.0))
+                    lo, hi = max(y0, -r), min(y0 + h, r)
+                    if hi <= lo:
+                        return 0.0
+                    return integrate.quad(lambda y: fx(x, y) * max(1.0 - x * x - y * y, 0.0) ** m, lo, hi,
+                                          epsabs=1e-13, epsrel=1e-11, limit=200)[0]
+                return integrate.quad(inner, max(x0, -1.0), min(x0 + h, 1.0), epsabs=1e-13, epsrel=1e-11,
+                                      limit=200)[0]
+
+            ref = [part(lambda x, y: 1.0), part(lambda x, y: x), part(lambda x, y: y)]
+            tol = 4 * profile.QUADRATURE_ERROR * h * h
+            got = [m0.sum(), m1[:, 0].sum(), m1[:, 1].sum()]
+            np.testing.assert_allclose(got, ref, rtol=0, atol=tol, err_msg=f"m = {m}, square {x0, y0, h}")
+
+
 def test_exponent_zero_is_the_covered_area_and_a_full_pixel_is_its_cosine(renderer):
     camera = CAMERAS["strongly-distorted"]
     C = sphere_at(camera, 200.4, 180.7, 9.0)
@@ -235,8 +268,10 @@ def test_exponent_zero_is_the_covered_area_and_a_full_pixel_is_its_cosine(render
 
 
 # --- static, against adaptive quadrature (a few pixels, tight) ---------------------------------
-PIXEL_CASES = [  # exponent, radius px, centre (u, v): off-axis, a corner, the centre
-    (1.0, 10.0, (150.3, 120.7)), (0.3, 1.6, (1100.2, 900.6)), (30.0, 4.0, (600.1, 500.4)), (4.0, 20.0, (1000.6, 260.2))]
+PIXEL_CASES = [  # exponent, radius px, centre (u, v): off-axis, a corner, the centre; n = 60-100 in the
+    # corners, where W is taken on sub-cells (profile.weight_plan)
+    (1.0, 10.0, (150.3, 120.7)), (0.3, 1.6, (1100.2, 900.6)), (30.0, 4.0, (600.1, 500.4)), (4.0, 20.0, (1000.6, 260.2)),
+    (100.0, 10.0, (1225.3, 990.6)), (100.0, 25.0, (60.4, 45.2)), (60.0, 4.0, (30.2, 1000.7))]
 
 
 @pytest.mark.parametrize("name", list(CAMERAS))
@@ -258,6 +293,31 @@ def test_pixels_match_adaptive_quadrature_within_the_stated_bound(name):
             err = abs(img[v - v0, u - u0] - ref)
             assert err <= bound, (n, R, du, err, bound)
             assert err <= PIXEL_OF_PEAK * img.max(), (n, R, du, err)
+
+
+def test_the_weight_bound_is_within_its_budget_for_every_accepted_exponent():
+    """``weight_error_bound`` (with the sub-cells ``profile_box`` takes) within
+    ``profile.WEIGHT_BUDGET`` over the corners, edges and centre of both test cameras for
+    exponents up to the largest the scenario accepts (100), where each pixel's own bound is
+    over it in the corners (2e-3 and more at n = 100): the sub-cells are what meets it."""
+    from tracksynth.scene import load_scenario
+    from tracksynth.scene.errors import TracksynthError
+
+    load_scenario("default", **{"render.profile_exponent": 100.0})
+    with pytest.raises(TracksynthError, match="profile_exponent"):
+        load_scenario("default", **{"render.profile_exponent": 100.5})
+    for name, camera in CAMERAS.items():
+        W, H = camera.width_px, camera.height_px
+        boxes = [(0, 0), (W - 6, 0), (0, H - 6), (W - 6, H - 6), (W // 2 - 3, 0), (0, H // 2 - 3), (W // 2 - 3, H // 2 - 3)]
+        for n in (1.0, 10.0, 30.0, 60.0, 100.0):
+            worst = max(profile.weight_error_bound(camera, n, u0, v0, 6, 6) for u0, v0 in boxes)
+            assert worst <= profile.WEIGHT_BUDGET, (name, n, worst)
+        quads = profile._cells(coverage.corner_grid(camera, np.array(0), np.array(0), 6, 6)).reshape(-1, 4, 2)
+        k, bound = profile.weight_plan(camera, 100.0, quads)
+        own = profile._quad_weight_bounds(quads, 50.0, profile._logdet(camera, quads))
+        assert own.min() > 2e-3 and k.min() > 1 and bound.max() <= profile.WEIGHT_BUDGET
+        np.testing.assert_allclose(profile._grid_weight_bounds(camera, coverage.corner_grid(
+            camera, np.array(0), np.array(0), 6, 6), 50.0).ravel(), own, rtol=1e-12)
 
 
 # --- static, whole images against dense sampling ----------------------------------------------
@@ -362,20 +422,26 @@ def test_a_moving_marker_matches_a_dense_time_reference(renderer, name, diameter
 
 def test_instants_follow_the_bound_and_the_peak_bound_holds():
     assert profile.profile_instants(0.0, 3.0, 1.0, TIME_BUDGET, COVERAGE_SLOPE_VARIATION) == 1
-    for L, R, n in [(1.3, 2.4, 1.0), (10.0, 1.5, 1.0), (40.0, 20.0, 4.0), (3.0, 6.0, 30.0)]:
+    for L, R, n in [(1.3, 2.4, 1.0), (10.0, 1.5, 1.0), (40.0, 20.0, 4.0), (3.0, 6.0, 30.0), (2.0, 8.0, 100.0)]:
         k = profile.profile_instants(L, R, n, TIME_BUDGET, COVERAGE_SLOPE_VARIATION)
         peak = profile.blurred_peak_bound(n, R, L)
         V = COVERAGE_SLOPE_VARIATION
         assert L * V / (8 * k * k) <= TIME_BUDGET * peak < L * V / (8 * (k - 1) ** 2)
-    # the peak bound is below the true blurred peak (pinhole, a dense-time render of the profile)
+    # the peak bound is below the true blurred peak (pinhole, a dense-time render of the profile),
+    # the path's midpoint anywhere in a pixel and on a pixel corner (the bound's worst case)
     camera = CAMERAS["pinhole"]
-    for diameter, L, n in [(3.0, 0.0, 1.0), (3.0, 6.0, 1.0), (12.0, 5.0, 4.0), (30.0, 2.0, 30.0)]:
-        start = sphere_at(camera, 640.3, 511.8, diameter / 2)
-        s = (np.arange(64) + 0.5) / 64
-        C = start + (L / camera.fx_px * start[2]) * s[:, None] * np.array([1.0, 0.0, 0.0])
-        img = _render(renderer := Renderer(), camera, C[:, None, :], n)
+    renderer = Renderer()
+    try:
+        for diameter, L, n in [(3.0, 0.0, 1.0), (3.0, 6.0, 1.0), (12.0, 5.0, 4.0), (30.0, 2.0, 30.0), (4.8, 1.3, 1.0),
+                               (3.0, 20.0, 1.0), (16.0, 3.0, 100.0), (40.0, 0.0, 100.0)]:
+            for mid in ((640.3 + L / 2, 511.8), (640.5, 511.5)):
+                start = sphere_at(camera, mid[0] - L / 2, mid[1], diameter / 2)
+                s = (np.arange(64) + 0.5) / 64
+                C = start + (L / camera.fx_px * start[2]) * s[:, None] * np.array([1.0, 0.0, 0.0])
+                img = _render(renderer, camera, C[:, None, :], n)
+                assert profile.blurred_peak_bound(n, diameter / 2, L) <= img.max(), (diameter, L, n, mid)
+    finally:
         renderer.close()
-        assert profile.blurred_peak_bound(n, diameter / 2, L) <= img.max()
 
 
 # --- the rolling shutter ------------------------------------------------------------------------
@@ -423,17 +489,6 @@ def test_cosine_frames_are_analytic_by_default_and_supersampled_on_request():
     assert ia.max() > 0 and not np.array_equal(ia, ib)
     # the same light: totals within the reference path's few % (its interpolation undershoots)
     assert abs(ia.sum() - ib.sum()) <= 0.05 * ia.sum()
-
-
-def test_the_first_moment_kernel_matches_the_incomplete_beta_function():
-    """``_k1``: the elementary form (n = 1) and the small-radius series against scipy's
-    betainc, to 1e-9 relative (where betainc itself is used, it is compared with itself)."""
-    from scipy.special import beta, betainc
-
-    u = np.geomspace(1e-6, 1.0, 3000)
-    for m in (0.5, 0.15, 3.0, 50.0):
-        K1 = 0.5 * beta(1.5, m + 1.0)
-        np.testing.assert_allclose(profile._k1(u, m, K1), K1 * betainc(1.5, m + 1.0, u) / u ** 1.5, rtol=1e-9)
 
 
 def test_a_far_sphere_holds_lamberts_two_thirds(renderer):
