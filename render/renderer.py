@@ -289,6 +289,23 @@ class Renderer:
                                profile_exponent)
         for ((u0, v0, _, _), _, _, canvas, (ru0, rv0)), (img, _) in zip(exact, images):
             _paste(canvas, img.astype(np.float32), u0 - ru0, v0 - rv0)
+        if drawn_by_gl and profile_exponent is None:
+            # a body across a marker: the body's triangles taken away exactly, the rest on
+            # sub-cells with a stated bound (``render.occlusion``); what it does not take (a body
+            # cutting into a sphere, a non-convex or open one) stays with the supersampled path
+            from .occlusion import body_overlap_images, body_triangles
+
+            tris = [body_triangles(camera, bodies, ZNEAR_MM, i) for i in range(C.shape[0])]
+            groups = [(tiles[g][1], (tiles[g][0][0], tiles[g][0][1], tiles[g][0][2] - tiles[g][0][0] + 1,
+                                     tiles[g][0][3] - tiles[g][0][1] + 1)) for g in drawn_by_gl]
+            left = []
+            for g, res in zip(drawn_by_gl, body_overlap_images(camera, C, r, bright, groups, tris)):
+                if res is None:
+                    left.append(g)
+                    continue
+                (u0, v0, _, _), _, _, canvas, (ru0, rv0) = tiles[g]
+                _paste(canvas, res[0].astype(np.float32), u0 - ru0, v0 - rv0)
+            drawn_by_gl = left
         if drawn_by_gl:
             # a static marker is exact at one instant, but the supersampled path needs its
             # sub-pixel offsets: the instants repeated up to GL_MIN_PASSES (the same scene)

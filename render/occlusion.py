@@ -1,0 +1,366 @@
+"""A tool body across a marker, resolved exactly where it can be and with a stated bound where not.
+
+The analytic path (``render.coverage``) gives each sphere's exact covered area per pixel. Where a
+body's triangles (dark solids: tool bodies, occluders) reach a group of markers, this module
+takes away what the body hides, without sampling:
+
+1. **The body's image** is the union of its triangles between their projected vertices (the same
+   straight-edged triangles the OpenGL path fills, ``renderer._body_triangles``). The body must be
+   a closed, consistently oriented mesh (every edge shared by two faces, once each way, outward:
+   ``trimesh.creation``'s boxes, cylinders and spheres are); then every sight line that meets it
+   meets a triangle facing the camera first, so what it hides is the union of its camera-facing
+   triangles that lie in front of the sphere. Those triangles of a convex body never overlap in
+   the image, so the union's area in any square is the sum of the triangles' areas in it, each
+   exact (the area of two convex polygons' intersection by Green's theorem: each polygon's edges
+   clipped to the other, ``convex_overlap_area``). Where two camera-facing triangles do overlap
+   in the group's box (a non-convex body), the group is not taken here.
+2. **In front of which sphere.** A triangle that keeps a margin from a sphere (below) lies either
+   wholly in front of it or wholly behind it over the sight lines the sphere's pixels see: the
+   triangle's part inside a cone of sight lines is convex, hence connected, and the depth along a
+   sight line where it passes the sphere's centre (the points (p - C) . p = 0) lies within
+   r + margin of C, so the sign of (triangle's depth - that depth) cannot change. It is taken once
+   per pixel and triangle, at the triangle's point nearest the pixel's centre.
+3. **Per pixel and sphere**, with s the sphere's exact coverage and u the hidden triangles'
+   exact area fraction: s = 0 or u = 0 leaves s; u = 1 gives 0; s = 1 (the pixel inside the
+   silhouette) gives 1 - u: all exact. Only pixels that both the silhouette's rim and a body edge
+   cross (and pixels that two silhouettes share) are split into ``cells`` x ``cells`` sub-cells,
+   each with the sphere's exact coverage and the triangles' exact area fractions, the same rule
+   per cell; where a cell is partly inside both, its visible part is taken as s (1 - o) (o the
+   occluders' fraction: the nearer spheres' as ``coverage._resolve_overlaps`` takes them, and the
+   body's), which lies in the range the true visible area can take, [max(0, s - o_hi),
+   min(s, 1 - o_lo)]; the distance to its farther end is that cell's bound, summed per pixel
+   and returned.
+
+The bound therefore covers only the cells that a body edge and a silhouette's rim (or two rims)
+both cross: a few cells per crossing. What it assumes, and where the group is left to the
+supersampled path instead (``body_overlap_images`` returns None for it): a body that is closed
+and oriented, its camera-facing triangles not overlapping in the box, and no triangle within
+``MARGIN_PX`` pixels (at the sphere's distance, plus the triangle's own lens sagitta) of a
+sphere's surface; a body cutting into a sphere (its intersection curve decides what shows there)
+is such a case. The body's image is straight-edged between its projected vertices, as OpenGL
+draws it: through a lens the true image of an edge is a curve within that edge's sagitta of the
+chord; that model is the renderer's, as before, not part of this bound.
+
+Motion blur: every instant of the analytic path's (``frames.choose_instants``) is resolved
+exactly as above and the image is their mean; the time quadrature's bound (a coverage whose
+slope has bounded variation) holds for a pixel's body-masked coverage as for a bare marker's, as
+long as the body's edge crosses the pixel no faster than the marker: see docs/pipeline.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .coverage import box_coverage, corner_grid, sphere_ellipses
+
+#: sub-cells per pixel axis where a body's edge and a silhouette's rim cross the same pixel
+OCCLUSION_CELLS = 16
+#: a triangle must keep this many pixels (at the sphere's distance) off a sphere's surface for
+#: the front/behind decision to be one per triangle and sphere (step 2 of the module docstring:
+#: the query point lies within half a pixel's diagonal of a pixel that the silhouette meets, at
+#: most 1.42 px off the silhouette, so 2.5 px holds it with room)
+MARGIN_PX = 2.5
+_EPS = 1e-12
+
+
+def _cross(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _edges_inside(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Green's-theorem terms (M,) of the edges of convex polygons P (M, p, 2) clipped to convex
+    polygons Q (M, q, 2), both with a positive shoelace area: (1/2) sum of cross(start, end) of
+    each edge's part inside Q (a point on Q's boundary counts as inside)."""
+    a = P
+    b = np.roll(P, -1, axis=1)
+    q0 = Q[:, None, :, :]
+    e = np.roll(Q, -1, axis=1)[:, None, :, :] - q0
+    fa = _cross(e, a[:, :, None, :] - q0)  # (M, p, q): >= 0 inside edge j of Q
+    fb = _cross(e, b[:, :, None, :] - q0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = fa / (fa - fb)
+    t_lo = np.where(fa < 0.0, np.where(fb > fa, t, np.inf), 0.0).max(axis=2)
+    t_hi = np.where(fb < 0.0, np.where(fa > fb, t, -np.inf), 1.0).min(axis=2)
+    ok = t_hi > t_lo
+    d = b - a
+    pa = a + np.where(ok, t_lo, 0.0)[..., None] * d
+    pb = a + np.where(ok, t_hi, 0.0)[..., None] * d
+    return np.where(ok, 0.5 * _cross(pa, pb), 0.0).sum(axis=1)
+
+
+def convex_overlap_area(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Exact area (M,) of the intersection of convex polygons P (M, p, 2) and Q (M, q, 2), each
+    with a positive shoelace area: the boundary of the intersection is P's edges inside Q and Q's
+    edges inside P (Green's theorem). Two polygons that only share an edge give 0 (the shared
+    edge's two terms cancel)."""
+    return np.maximum(_edges_inside(P, Q) + _edges_inside(Q, P), 0.0)
+
+
+def _closed_and_oriented(faces: np.ndarray, verts: np.ndarray) -> bool:
+    """Every edge used twice, once each way, and the faces' normals outward (positive volume)."""
+    f = np.asarray(faces, np.int64)
+    if not len(f):
+        return False
+    nv = int(f.max()) + 1
+    e = np.stack([f, np.roll(f, -1, axis=1)], axis=-1).reshape(-1, 2)
+    fwd = np.sort(e[:, 0] * nv + e[:, 1])
+    back = np.sort(e[:, 1] * nv + e[:, 0])
+    if len(np.unique(fwd)) != len(fwd) or not np.array_equal(fwd, back):
+        return False
+    v = verts[f]
+    return float(np.sum(np.einsum("fi,fi->f", v[:, 0], np.cross(v[:, 1], v[:, 2])))) > 0.0
+
+
+def _point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Distance (M,) from points p (M, 3) to triangles tri (M, 3, 3)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b - a, c - a)
+    nn = np.maximum(np.einsum("mi,mi->m", n, n), 1e-300)
+    dist_plane = np.einsum("mi,mi->m", p - a, n) / np.sqrt(nn)
+    foot = p - (dist_plane / np.sqrt(nn))[:, None] * n
+    inside = np.ones(len(p), bool)
+    for x, y in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("mi,mi->m", np.cross(y - x, foot - x), n) >= 0.0
+    best = np.where(inside, np.abs(dist_plane), np.inf)
+    for x, y in ((a, b), (b, c), (c, a)):
+        d = y - x
+        t = np.clip(np.einsum("mi,mi->m", p - x, d) / np.maximum(np.einsum("mi,mi->m", d, d), 1e-300), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(p - x - t[:, None] * d, axis=1))
+    return best
+
+
+def _closest_on_triangle(q: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """The point (M, 2) of each 2D triangle tri (M, 3, 2) (positive shoelace) nearest q (M, 2)."""
+    inside = np.ones(len(q), bool)
+    best = q.copy()
+    dist = np.full(len(q), np.inf)
+    for j in range(3):
+        x, y = tri[:, j], tri[:, (j + 1) % 3]
+        d = y - x
+        inside &= _cross(d, q - x) >= 0.0
+        t = np.clip(np.sum((q - x) * d, axis=1) / np.maximum(np.sum(d * d, axis=1), 1e-300), 0.0, 1.0)
+        p = x + t[:, None] * d
+        dd = np.sum((q - p) ** 2, axis=1)
+        closer = dd < dist
+        best[closer & ~inside] = p[closer & ~inside]
+        dist = np.minimum(dist, dd)
+    best[inside] = q[inside]
+    return best
+
+
+def _coverage_by_triangles(squares: np.ndarray, tri: np.ndarray, half_diag: float) -> np.ndarray:
+    """Area fraction (M,) of each axis-aligned square (M, 4, 2) inside the triangle (M, 3, 2) it
+    is paired with: 1 or 0 where the square's centre is at least its half diagonal inside every
+    edge or outside one; otherwise the exact convex intersection."""
+    c = squares.mean(axis=1)
+    inner = np.ones(len(c), bool)
+    outer = np.zeros(len(c), bool)
+    for j in range(3):
+        x, y = tri[:, j], tri[:, (j + 1) % 3]
+        d = y - x
+        s = _cross(d, c - x) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-300)
+        inner &= s >= half_diag
+        outer |= s <= -half_diag
+    out = inner.astype(float)
+    cut = ~inner & ~outer
+    if cut.any():
+        sq = squares[cut]
+        area = (sq[:, 1, 0] - sq[:, 0, 0]) * (sq[:, 2, 1] - sq[:, 1, 1])
+        out[cut] = np.clip(convex_overlap_area(sq, tri[cut]) / area, 0.0, 1.0)
+    return out
+
+
+def _squares(u: np.ndarray, v: np.ndarray, size: float) -> np.ndarray:
+    """(M, 4, 2) axis-aligned squares with top-left corners (u, v), positive shoelace."""
+    return np.stack([np.stack([u, v], -1), np.stack([u + size, v], -1), np.stack([u + size, v + size], -1),
+                     np.stack([u, v + size], -1)], axis=1)
+
+
+def body_triangles(camera, bodies, znear_mm: float, i: int):
+    """The camera-facing triangles of all bodies at instant i: projected (T, 3, 2) with a positive
+    shoelace area, camera-frame (T, 3, 3), and each one's lens sagitta in px (T,); None where a
+    body is not closed and oriented (see the module docstring). Triangles with a vertex behind
+    the near plane are left out, as the OpenGL path leaves them (``renderer._body_triangles``)."""
+    uvs, xyzs, sags = [], [], []
+    for verts, faces in bodies.items:
+        v = np.asarray(verts[i], float)
+        faces = np.asarray(faces)
+        if not _closed_and_oriented(faces, v):
+            return None
+        front = v[:, 2] > znear_mm
+        fv = faces[np.all(front[faces], axis=1)]
+        if not len(fv):
+            continue
+        tri = v[fv]  # (F, 3, 3)
+        facing = np.einsum("fi,fi->f", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri[:, 0]) < 0.0
+        fv, tri = fv[facing], tri[facing]
+        uv = camera.project(np.where(front[:, None], v, np.nan))[fv]  # (F, 3, 2)
+        area = _cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])
+        uv = np.where((area < 0.0)[:, None, None], uv[:, ::-1], uv)
+        tri = np.where((area < 0.0)[:, None, None], tri[:, ::-1], tri)
+        if camera.has_distortion:
+            mid = camera.project(0.5 * (tri + np.roll(tri, -1, axis=1)))
+            sag = np.linalg.norm(mid - 0.5 * (uv + np.roll(uv, -1, axis=1)), axis=-1).max(axis=1)
+        else:
+            sag = np.zeros(len(uv))
+        uvs.append(uv)
+        xyzs.append(tri)
+        sags.append(sag)
+    if not uvs:
+        return np.zeros((0, 3, 2)), np.zeros((0, 3, 3)), np.zeros(0)
+    return np.concatenate(uvs), np.concatenate(xyzs), np.concatenate(sags)
+
+
+def body_overlap_images(camera, centres: np.ndarray, radius: np.ndarray, brightness: np.ndarray, groups: list,
+                        triangles: list, cells: int = OCCLUSION_CELLS) -> list:
+    """Per group (indices into the K spheres, box (u0, v0, width, height)), the mean over the n
+    instants of ``centres`` (n, K, 3) of each sphere's brightness times its area visible past the
+    other spheres and the bodies, and the bound on its error (module docstring): (image, bound),
+    or None for a group this construction does not take (the caller draws it supersampled).
+
+    ``triangles``: per instant, ``body_triangles``'s (uv, xyz, sagitta) or None."""
+    C = np.asarray(centres, float)
+    n = C.shape[0]
+    r = np.asarray(radius, float)
+    bright = np.asarray(brightness, float)
+    if any(t is None for t in triangles):
+        return [None] * len(groups)
+    out = []
+    for members, (u0, v0, w, h) in groups:
+        members = np.asarray(members)
+        corners = corner_grid(camera, np.array(u0), np.array(v0), w, h)  # (h+1, w+1, 2)
+        x0, A = sphere_ellipses(C[:, members], r[members])  # (n, K, 2), (n, K, 2, 2)
+        K = len(members)
+        cov = box_coverage(camera, x0, A, np.broadcast_to(corners, (n, K) + corners.shape))  # (n, K, h, w)
+        # normalised units per pixel over the box (the margin's conversion)
+        step = max(float(np.abs(np.diff(corners, axis=1)).max()), float(np.abs(np.diff(corners, axis=0)).max()))
+        image = np.zeros((h, w))
+        bound = np.zeros((h, w))
+        ok = True
+        for i in range(n):
+            res = _instant(camera, C[i, members], r[members], bright[members], x0[i], A[i], cov[i], triangles[i],
+                           u0, v0, w, h, step, cells)
+            if res is None:
+                ok = False
+                break
+            image += res[0]
+            bound += res[1]
+        out.append((image / n, bound / n) if ok else None)
+    return out
+
+
+def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, step, cells):
+    """One group at one instant: (value, bound) over its box, or None (not taken here)."""
+    K = len(r)
+    uv, xyz, sag = tris
+    # the triangles that reach the box (those whose projection touches it, a pixel of margin)
+    if len(uv):
+        reach = ((uv[..., 0].max(1) >= u0 - 1) & (uv[..., 0].min(1) <= u0 + w) & (uv[..., 1].max(1) >= v0 - 1)
+                 & (uv[..., 1].min(1) <= v0 + h))
+        uv, xyz, sag = uv[reach], xyz[reach], sag[reach]
+    T = len(uv)
+    present = cov > 0.0  # (K, h, w)
+    if T == 0:
+        hidden_px = np.zeros((K, h, w))
+        pix_tri = None
+    else:
+        loc = uv - np.array([u0, v0], float)  # box-local pixel coordinates: pixel (j, i) is [j-.5, j+.5]
+        # camera-facing triangles of a closed body overlap only where it is not convex
+        if T > 1:
+            a, b = np.triu_indices(T, 1)
+            if np.any(convex_overlap_area(loc[a], loc[b]) > 1e-9):
+                return None
+        # pixels x triangles whose boxes meet: exact area fractions
+        lo = np.clip(np.floor(loc.min(axis=1) + 0.5).astype(int), 0, [w - 1, h - 1])
+        hi = np.clip(np.floor(loc.max(axis=1) + 0.5).astype(int), 0, [w - 1, h - 1])
+        tt, pp = [], []
+        for t in range(T):
+            jj, ii = np.meshgrid(np.arange(lo[t, 0], hi[t, 0] + 1), np.arange(lo[t, 1], hi[t, 1] + 1))
+            tt.append(np.full(jj.size, t))
+            pp.append(ii.ravel() * w + jj.ravel())
+        tt, pp = np.concatenate(tt), np.concatenate(pp)
+        pi, pj = pp // w, pp % w
+        frac = _coverage_by_triangles(_squares(pj - 0.5, pi - 0.5, 1.0), loc[tt], math.sqrt(0.5))
+        sel = frac > 0.0
+        tt, pi, pj, frac = tt[sel], pi[sel], pj[sel], frac[sel]
+        # in front of which sphere: once per (pixel, triangle, sphere present there)
+        kk, at = np.nonzero(present[:, pi, pj])
+        tk, ik, jk = tt[at], pi[at], pj[at]
+        if len(at):
+            # the margin: every triangle meeting a sphere's pixels keeps it off the surface
+            Ck = C[kk]
+            D = np.linalg.norm(Ck, axis=1)
+            margin = D * (MARGIN_PX + sag[tk]) * step
+            if np.any(_point_triangle_distance(Ck, xyz[tk]) <= r[kk] + margin):
+                return None
+            q = _closest_on_triangle(np.stack([jk, ik], axis=1).astype(float), loc[tk])
+            x = camera.undistort_pixels(q + np.array([u0, v0], float))
+            d = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+            tri = xyz[tk]
+            nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            depth = np.einsum("mi,mi->m", nrm, tri[:, 0]) / np.einsum("mi,mi->m", nrm, d)
+            mid = np.einsum("mi,mi->m", d, Ck) / np.einsum("mi,mi->m", d, d)
+            front = depth < mid
+        else:
+            front = np.zeros(0, bool)
+        hidden_px = np.zeros((K, h, w))
+        np.add.at(hidden_px, (kk[front], ik[front], jk[front]), frac[at][front])
+        hidden_px = np.minimum(hidden_px, 1.0)
+        pix_tri = (kk[front], tk[front], ik[front], jk[front], frac[at][front])
+    full = hidden_px >= 1.0 - _EPS
+    part = (hidden_px > 0.0) & ~full
+    vis = np.where(full, 0.0, np.where(part, cov * (1.0 - hidden_px), cov))  # exact unless both partial
+    live = present & ~full
+    need = (live & part & (cov < 1.0)).any(axis=0) | (live.sum(axis=0) >= 2)  # (h, w)
+    value = np.einsum("k,khw->hw", bright, vis)
+    bound = np.zeros((h, w))
+    if not need.any():
+        return value, bound
+    pv, pu = np.nonzero(need)
+    P = len(pv)
+    N = cells
+    sub = corner_grid(camera, u0 + pu, v0 + pv, 1, 1, N)  # (P, N+1, N+1, 2)
+    index = np.full((h, w), -1)
+    index[pv, pu] = np.arange(P)
+    # the body's area fraction per cell, per sphere it hides
+    hidden = np.zeros((K, P, N, N))
+    if pix_tri is not None and len(pix_tri[0]):
+        kf, tf, if_, jf, ff = pix_tri
+        m = index[if_, jf] >= 0
+        kf, tf, ff, pf = kf[m], tf[m], ff[m], index[if_, jf][m]
+        whole = ff >= 1.0 - _EPS
+        for k, t, p in zip(kf[whole], tf[whole], pf[whole]):
+            hidden[k, p] = 1.0
+        cut = ~whole
+        if cut.any():
+            kc, tc, pc = kf[cut], tf[cut], pf[cut]
+            g = (np.arange(N) / N - 0.5)
+            cu = pu[pc][:, None, None] + g[None, None, :]
+            cv = pv[pc][:, None, None] + g[None, :, None]
+            cu, cv = np.broadcast_arrays(cu, cv)
+            sq = _squares(cu.ravel(), cv.ravel(), 1.0 / N)
+            fr = _coverage_by_triangles(sq, np.repeat(loc[tc], N * N, axis=0), math.sqrt(0.5) / N).reshape(-1, N, N)
+            np.add.at(hidden, (kc, pc), fr)
+        hidden = np.minimum(hidden, 1.0)
+    order = np.argsort(np.linalg.norm(C, axis=1))
+    uncovered = np.ones((P, N, N))
+    new = np.zeros(P)
+    err = np.zeros(P)
+    for k in order:
+        mine = live[k, pv, pu][:, None, None]
+        s = np.where(mine, box_coverage(camera, x0[k][None], A[k][None], sub), 0.0)  # (P, N, N)
+        u = hidden[k]
+        f = 1.0 - uncovered
+        o = 1.0 - uncovered * (1.0 - u)
+        o_lo, o_hi = np.maximum(f, u), np.minimum(1.0, f + u)
+        seen = s * (1.0 - o)
+        lo_v, hi_v = np.maximum(0.0, s - o_hi), np.minimum(s, 1.0 - o_lo)
+        cell = np.maximum(seen - lo_v, hi_v - seen)
+        new += bright[k] * seen.mean(axis=(1, 2))
+        err += bright[k] * cell.mean(axis=(1, 2))
+        uncovered = uncovered * (1.0 - s)
+    value[pv, pu] = new
+    bound[pv, pu] = err
+    return value, bound
