@@ -14,12 +14,16 @@ takes away what the body hides, without sampling:
    exact (the area of two convex polygons' intersection by Green's theorem: each polygon's edges
    clipped to the other, ``convex_overlap_area``). Where two camera-facing triangles do overlap
    in the group's box (a non-convex body), the group is not taken here.
-2. **In front of which sphere.** A triangle that keeps a margin from a sphere (below) lies either
-   wholly in front of it or wholly behind it over the sight lines the sphere's pixels see: the
-   triangle's part inside a cone of sight lines is convex, hence connected, and the depth along a
-   sight line where it passes the sphere's centre (the points (p - C) . p = 0) lies within
-   r + margin of C, so the sign of (triangle's depth - that depth) cannot change. It is taken once
-   per pixel and triangle, at the triangle's point nearest the pixel's centre.
+2. **In front of which sphere.** A triangle that does not cut into a sphere lies wholly in front
+   of it or wholly behind it where their images overlap: the triangle's part inside the sphere's
+   cone of sight lines is convex, hence connected, and the cone less the (closed) ball has two
+   parts, before and beyond the ball, which the triangle cannot pass between without meeting the
+   ball. So one sight line decides for the pair (``_in_front``): on the normalised image plane a
+   triangle's image is a straight triangle, and its point nearest the silhouette's centre (in the
+   ellipse's disc coordinates) lies inside the silhouette whenever the two images meet; the
+   triangle's depth there against the depth at which that sight line passes nearest the sphere's
+   centre gives the side. Where the images do not meet, the side is never used for more than a
+   cell whose bound (step 3) holds either way.
 3. **Per pixel and sphere**, with s the sphere's exact coverage and u the hidden triangles'
    exact area fraction: s = 0 or u = 0 leaves s; u = 1 gives 0; s = 1 (the pixel inside the
    silhouette) gives 1 - u: all exact. Only pixels that both the silhouette's rim and a body edge
@@ -34,12 +38,11 @@ takes away what the body hides, without sampling:
 The bound therefore covers only the cells that a body edge and a silhouette's rim (or two rims)
 both cross: a few cells per crossing. What it assumes, and where the group is left to the
 supersampled path instead (``body_overlap_images`` returns None for it): a body that is closed
-and oriented, its camera-facing triangles not overlapping in the box, and no triangle within
-``MARGIN_PX`` pixels (at the sphere's distance, plus the triangle's own lens sagitta) of a
-sphere's surface; a body cutting into a sphere (its intersection curve decides what shows there)
-is such a case. The body's image is straight-edged between its projected vertices, as OpenGL
-draws it: through a lens the true image of an edge is a curve within that edge's sagitta of the
-chord; that model is the renderer's, as before, not part of this bound.
+and oriented, its camera-facing triangles not overlapping in the box, and no triangle cutting
+into a sphere (there the intersection curve decides what shows: left to OpenGL's depth test).
+The body's image is straight-edged between its projected vertices, as OpenGL draws it: through a
+lens the true image of an edge is a curve within that edge's sagitta of the chord; that model is
+the renderer's, as before, not part of this bound.
 
 Motion blur: every instant of the analytic path's (``frames.choose_instants``) is resolved
 exactly as above and the image is their mean; the time quadrature's bound (a coverage whose
@@ -57,11 +60,6 @@ from .coverage import box_coverage, corner_grid, sphere_ellipses
 
 #: sub-cells per pixel axis where a body's edge and a silhouette's rim cross the same pixel
 OCCLUSION_CELLS = 16
-#: a triangle must keep this many pixels (at the sphere's distance) off a sphere's surface for
-#: the front/behind decision to be one per triangle and sphere (step 2 of the module docstring:
-#: the query point lies within half a pixel's diagonal of a pixel that the silhouette meets, at
-#: most 1.42 px off the silhouette, so 2.5 px holds it with room)
-MARGIN_PX = 2.5
 _EPS = 1e-12
 
 
@@ -180,10 +178,11 @@ def _squares(u: np.ndarray, v: np.ndarray, size: float) -> np.ndarray:
 
 def body_triangles(camera, bodies, znear_mm: float, i: int):
     """The camera-facing triangles of all bodies at instant i: projected (T, 3, 2) with a positive
-    shoelace area, camera-frame (T, 3, 3), and each one's lens sagitta in px (T,); None where a
+    shoelace area and camera-frame (T, 3, 3), and every triangle in front of the near plane
+    (camera frame, (T', 3, 3): whether one cuts into a sphere); None where a
     body is not closed and oriented (see the module docstring). Triangles with a vertex behind
     the near plane are left out, as the OpenGL path leaves them (``renderer._body_triangles``)."""
-    uvs, xyzs, sags = [], [], []
+    uvs, xyzs, alls = [], [], []
     for verts, faces in bodies.items:
         v = np.asarray(verts[i], float)
         faces = np.asarray(faces)
@@ -194,23 +193,55 @@ def body_triangles(camera, bodies, znear_mm: float, i: int):
         if not len(fv):
             continue
         tri = v[fv]  # (F, 3, 3)
+        alls.append(tri)
         facing = np.einsum("fi,fi->f", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri[:, 0]) < 0.0
         fv, tri = fv[facing], tri[facing]
         uv = camera.project(np.where(front[:, None], v, np.nan))[fv]  # (F, 3, 2)
         area = _cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])
         uv = np.where((area < 0.0)[:, None, None], uv[:, ::-1], uv)
         tri = np.where((area < 0.0)[:, None, None], tri[:, ::-1], tri)
-        if camera.has_distortion:
-            mid = camera.project(0.5 * (tri + np.roll(tri, -1, axis=1)))
-            sag = np.linalg.norm(mid - 0.5 * (uv + np.roll(uv, -1, axis=1)), axis=-1).max(axis=1)
-        else:
-            sag = np.zeros(len(uv))
         uvs.append(uv)
         xyzs.append(tri)
-        sags.append(sag)
     if not uvs:
-        return np.zeros((0, 3, 2)), np.zeros((0, 3, 3)), np.zeros(0)
-    return np.concatenate(uvs), np.concatenate(xyzs), np.concatenate(sags)
+        return np.zeros((0, 3, 2)), np.zeros((0, 3, 3)), np.zeros((0, 3, 3))
+    return np.concatenate(uvs), np.concatenate(xyzs), np.concatenate(alls)
+
+
+def _cuts(C: np.ndarray, r: np.ndarray, tri: np.ndarray) -> bool:
+    """Whether any triangle (T, 3, 3) comes within its radius r (K,) of a sphere's centre C (K, 3)
+    (only triangles whose circumscribing ball around their vertex mean reaches the sphere are
+    measured exactly)."""
+    c = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - c[:, None], axis=-1).max(axis=1)
+    t, k = np.nonzero(np.linalg.norm(c[:, None] - C[None], axis=-1) <= rad[:, None] + r[None] * (1.0 + 1e-9))
+    return bool(len(t)) and bool(np.any(_point_triangle_distance(C[k], tri[t]) <= r[k] * (1.0 + 1e-9)))
+
+
+def _in_front(C: np.ndarray, r: np.ndarray, x0: np.ndarray, A: np.ndarray, xyz: np.ndarray):
+    """(T, K) whether triangle t (camera frame, xyz (T, 3, 3)) lies in front of sphere k (C (K, 3),
+    r (K,); its silhouette x0, A) where their images overlap, none cutting into a sphere
+    (``_cuts``). The decision is taken on the sight line through the point
+    of the triangle's image (on the normalised plane, where a triangle's image is a straight
+    triangle) nearest the silhouette's centre in the ellipse's own disc coordinates: inside the
+    silhouette whenever the two images meet, and there the one sign the whole overlap has."""
+    T, K = len(xyz), len(r)
+    t = np.repeat(np.arange(T), K)
+    k = np.tile(np.arange(K), T)
+    x = xyz[t][..., :2] / xyz[t][..., 2:]  # (M, 3, 2) normalised
+    a, b, d = A[k, 0, 0], A[k, 0, 1], A[k, 1, 1]
+    rel = x - x0[k][:, None, :]
+    wdisc = np.stack([a[:, None] * rel[..., 0] + b[:, None] * rel[..., 1], d[:, None] * rel[..., 1]], axis=-1)
+    flip = _cross(wdisc[:, 1] - wdisc[:, 0], wdisc[:, 2] - wdisc[:, 0]) < 0.0
+    wdisc = np.where(flip[:, None, None], wdisc[:, ::-1], wdisc)
+    q = _closest_on_triangle(np.zeros((len(t), 2)), wdisc)
+    xq = np.stack([x0[k][:, 0] + q[:, 0] / a - q[:, 1] * b / (a * d), x0[k][:, 1] + q[:, 1] / d], axis=-1)
+    ray = np.concatenate([xq, np.ones((len(t), 1))], axis=1)
+    tri = xyz[t]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = np.einsum("mi,mi->m", nrm, tri[:, 0]) / np.einsum("mi,mi->m", nrm, ray)
+    mid = np.einsum("mi,mi->m", ray, C[k]) / np.einsum("mi,mi->m", ray, ray)
+    return (depth < mid).reshape(T, K)
 
 
 def body_overlap_images(camera, centres: np.ndarray, radius: np.ndarray, brightness: np.ndarray, groups: list,
@@ -220,7 +251,7 @@ def body_overlap_images(camera, centres: np.ndarray, radius: np.ndarray, brightn
     other spheres and the bodies, and the bound on its error (module docstring): (image, bound),
     or None for a group this construction does not take (the caller draws it supersampled).
 
-    ``triangles``: per instant, ``body_triangles``'s (uv, xyz, sagitta) or None."""
+    ``triangles``: per instant, ``body_triangles``'s (uv, xyz, all) or None."""
     C = np.asarray(centres, float)
     n = C.shape[0]
     r = np.asarray(radius, float)
@@ -234,14 +265,12 @@ def body_overlap_images(camera, centres: np.ndarray, radius: np.ndarray, brightn
         x0, A = sphere_ellipses(C[:, members], r[members])  # (n, K, 2), (n, K, 2, 2)
         K = len(members)
         cov = box_coverage(camera, x0, A, np.broadcast_to(corners, (n, K) + corners.shape))  # (n, K, h, w)
-        # normalised units per pixel over the box (the margin's conversion)
-        step = max(float(np.abs(np.diff(corners, axis=1)).max()), float(np.abs(np.diff(corners, axis=0)).max()))
         image = np.zeros((h, w))
         bound = np.zeros((h, w))
         ok = True
         for i in range(n):
             res = _instant(camera, C[i, members], r[members], bright[members], x0[i], A[i], cov[i], triangles[i],
-                           u0, v0, w, h, step, cells)
+                           u0, v0, w, h, cells)
             if res is None:
                 ok = False
                 break
@@ -251,15 +280,18 @@ def body_overlap_images(camera, centres: np.ndarray, radius: np.ndarray, brightn
     return out
 
 
-def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, step, cells):
+def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, cells):
     """One group at one instant: (value, bound) over its box, or None (not taken here)."""
     K = len(r)
-    uv, xyz, sag = tris
+    uv, xyz, every = tris
+    # a triangle (facing the camera or not) cutting into a sphere: left to the depth test
+    if len(every) and _cuts(C, r, every):
+        return None
     # the triangles that reach the box (those whose projection touches it, a pixel of margin)
     if len(uv):
         reach = ((uv[..., 0].max(1) >= u0 - 1) & (uv[..., 0].min(1) <= u0 + w) & (uv[..., 1].max(1) >= v0 - 1)
                  & (uv[..., 1].min(1) <= v0 + h))
-        uv, xyz, sag = uv[reach], xyz[reach], sag[reach]
+        uv, xyz = uv[reach], xyz[reach]
     T = len(uv)
     present = cov > 0.0  # (K, h, w)
     if T == 0:
@@ -285,26 +317,11 @@ def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, step, cells):
         frac = _coverage_by_triangles(_squares(pj - 0.5, pi - 0.5, 1.0), loc[tt], math.sqrt(0.5))
         sel = frac > 0.0
         tt, pi, pj, frac = tt[sel], pi[sel], pj[sel], frac[sel]
-        # in front of which sphere: once per (pixel, triangle, sphere present there)
+        # in front of which sphere: once per triangle and sphere (step 2 of the module docstring)
+        front_tk = _in_front(C, r, x0, A, xyz)
         kk, at = np.nonzero(present[:, pi, pj])
         tk, ik, jk = tt[at], pi[at], pj[at]
-        if len(at):
-            # the margin: every triangle meeting a sphere's pixels keeps it off the surface
-            Ck = C[kk]
-            D = np.linalg.norm(Ck, axis=1)
-            margin = D * (MARGIN_PX + sag[tk]) * step
-            if np.any(_point_triangle_distance(Ck, xyz[tk]) <= r[kk] + margin):
-                return None
-            q = _closest_on_triangle(np.stack([jk, ik], axis=1).astype(float), loc[tk])
-            x = camera.undistort_pixels(q + np.array([u0, v0], float))
-            d = np.concatenate([x, np.ones((len(x), 1))], axis=1)
-            tri = xyz[tk]
-            nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            depth = np.einsum("mi,mi->m", nrm, tri[:, 0]) / np.einsum("mi,mi->m", nrm, d)
-            mid = np.einsum("mi,mi->m", d, Ck) / np.einsum("mi,mi->m", d, d)
-            front = depth < mid
-        else:
-            front = np.zeros(0, bool)
+        front = front_tk[tk, kk]
         hidden_px = np.zeros((K, h, w))
         np.add.at(hidden_px, (kk[front], ik[front], jk[front]), frac[at][front])
         hidden_px = np.minimum(hidden_px, 1.0)

@@ -301,6 +301,25 @@ def test_a_body_cutting_into_a_sphere_is_left_to_the_supersampled_path(renderer)
     np.testing.assert_array_equal(new, old)
 
 
+def test_a_body_behind_the_marker_hides_nothing(renderer):
+    """The same box moved behind the sphere (its image still across the marker's): the marker is
+    its bare exact coverage (``coverage.coverage_image``), to float32 rounding, with a zero bound."""
+    camera = CAMERAS["pinhole"]
+    radius_mm = 5.75
+    C, V, F = scene(camera, (500.0, 400.0), 16.0, seed=3)
+    V = V + 2.0 * (C - V.mean(axis=0)) * (1.0 + 40.0 / np.linalg.norm(C))  # mirrored to beyond the sphere
+    u0, v0, w, h = _box_of(ref_silhouette(camera, C, radius_mm))
+    bare, _ = coverage.coverage_image(camera, C[None, None], np.array([radius_mm]), np.ones(1), u0, v0, w, h)
+    img, bound = stated_bound(camera, C[None], V[None], F, radius_mm, (u0, v0, w, h))
+    assert float(bound.max()) == 0.0
+    np.testing.assert_allclose(img, bare, rtol=0, atol=1e-12)
+    new, _ = renderer.coverage(camera, Spheres(C[None, None], np.array([radius_mm]), np.ones(1)),
+                               Bodies(((V[None], F),)), method="analytic")
+    np.testing.assert_allclose(new[v0:v0 + h, u0:u0 + w], bare, rtol=0, atol=FLOAT32)
+    # and the body's image does cross the marker's there
+    assert 0.0 < _area(_clip_convex(ref_silhouette(camera, C, radius_mm, 256), ref_hull(camera, V)))
+
+
 def test_an_open_mesh_is_left_to_the_supersampled_path():
     """A body whose mesh is not closed (one face of a box removed) cannot be reduced to its
     camera-facing triangles: ``body_triangles`` says so (None)."""
