@@ -58,7 +58,12 @@ def test_global_shutter_renders_are_byte_identical_to_before_the_rolling_shutter
     noise off; the one-atan shader changed the float32 coverage by at most 8.4e-6 (16-tool page), which
     with noise off changed one pixel by 1 DN (centroids moved 2.8e-5 px on average, 9.1e-4 at
     most: that pixel's marker), and with noise on redrew the shot noise of 461 pixels (whose
-    draws follow the exact float values; centroids 0.0028 px on average, 0.0076 at most)."""
+    draws follow the exact float values; centroids 0.0028 px on average, 0.0076 at most). The
+    pointer's body reaching its own markers' groups made them analytic too (render.occlusion, in
+    place of 4x4 supersampling at 8 offsets): noise off, those 16 marker images (4 markers, 2
+    frames, 2 cameras) moved by 0.0032 px RMS, 0.0051 px at most, 282 pixels by up to 5 DN, the
+    other 16 not at all; noise on, the changed values redraw the shot noise after them, and all 32
+    moved, 0.0045 px RMS, 0.0093 px at most."""
     extra = Scenario.from_toml('''
 [[tools]]
 name = "pointer"
@@ -86,7 +91,7 @@ radius_mm = 3.0
                 assert all(m[-1] == cf.timing.t_capture_s for m in cf.markers)  # global: the frame's instant
     finally:
         r.close()
-    assert h.hexdigest() == "4f22b96320166241e5a0e4aaf1247af9d082a65099033f9a1dbd4dc758fbb36b"
+    assert h.hexdigest() == "53d2ac0ba96fa0b9f72fe149280c5d6a2132a676a9de377cdd61445cf69c3940"
 
 
 def test_each_row_is_the_global_shutter_image_of_its_own_window(renderer):
