@@ -176,184 +176,182 @@ def _squares(u: np.ndarray, v: np.ndarray, size: float) -> np.ndarray:
                      np.stack([u, v + size], -1)], axis=1)
 
 
-def body_triangles(camera, bodies, znear_mm: float, i: int):
-    """The camera-facing triangles of all bodies at instant i: projected (T, 3, 2) with a positive
-    shoelace area and camera-frame (T, 3, 3), and every triangle in front of the near plane
-    (camera frame, (T', 3, 3): whether one cuts into a sphere); None where a
-    body is not closed and oriented (see the module docstring). Triangles with a vertex behind
-    the near plane are left out, as the OpenGL path leaves them (``renderer._body_triangles``)."""
-    uvs, xyzs, alls = [], [], []
+def body_triangles(camera, bodies, znear_mm: float):
+    """All bodies' triangles at all n instants (``Bodies``: vertices (n, V, 3)): the camera-facing
+    ones projected (T, 3, 2) with a positive shoelace area, in the camera frame (T, 3, 3) and
+    their instants (T,); and every triangle (camera frame (T', 3, 3), instants (T',): whether one
+    cuts into a sphere). None where a body is not closed and oriented (module docstring).
+    Triangles with a vertex behind the near plane are left out, as the OpenGL path leaves them
+    (``renderer._body_triangles``)."""
+    uvs, xyzs, insts, alls, all_insts = [], [], [], [], []
     for verts, faces in bodies.items:
-        v = np.asarray(verts[i], float)
+        V = np.asarray(verts, float)
         faces = np.asarray(faces)
-        if not _closed_and_oriented(faces, v):
+        if not _closed_and_oriented(faces, V[0]):  # (a rigid motion keeps both)
             return None
-        front = v[:, 2] > znear_mm
-        fv = faces[np.all(front[faces], axis=1)]
-        if not len(fv):
-            continue
-        tri = v[fv]  # (F, 3, 3)
+        ii, ff = np.nonzero(np.all((V[..., 2] > znear_mm)[:, faces], axis=2))  # (instant, face) in front
+        tri = V[ii[:, None], faces[ff]]  # (M, 3, 3)
         alls.append(tri)
+        all_insts.append(ii)
         facing = np.einsum("fi,fi->f", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri[:, 0]) < 0.0
-        fv, tri = fv[facing], tri[facing]
-        uv = camera.project(np.where(front[:, None], v, np.nan))[fv]  # (F, 3, 2)
-        area = _cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])
-        uv = np.where((area < 0.0)[:, None, None], uv[:, ::-1], uv)
-        tri = np.where((area < 0.0)[:, None, None], tri[:, ::-1], tri)
-        uvs.append(uv)
-        xyzs.append(tri)
+        tri, ii = tri[facing], ii[facing]
+        uv = camera.project(tri)  # (F, 3, 2)
+        flip = (_cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]) < 0.0)[:, None, None]
+        uvs.append(np.where(flip, uv[:, ::-1], uv))
+        xyzs.append(np.where(flip, tri[:, ::-1], tri))
+        insts.append(ii)
     if not uvs:
-        return np.zeros((0, 3, 2)), np.zeros((0, 3, 3)), np.zeros((0, 3, 3))
-    return np.concatenate(uvs), np.concatenate(xyzs), np.concatenate(alls)
+        return np.zeros((0, 3, 2)), np.zeros((0, 3, 3)), np.zeros(0, int), np.zeros((0, 3, 3)), np.zeros(0, int)
+    return tuple(np.concatenate(x) for x in (uvs, xyzs, insts, alls, all_insts))
 
 
-def _cuts(C: np.ndarray, r: np.ndarray, tri: np.ndarray) -> bool:
-    """Whether any triangle (T, 3, 3) comes within its radius r (K,) of a sphere's centre C (K, 3)
-    (only triangles whose circumscribing ball around their vertex mean reaches the sphere are
-    measured exactly)."""
+def _cuts(C: np.ndarray, r: np.ndarray, tri: np.ndarray, inst: np.ndarray) -> bool:
+    """Whether any triangle (T, 3, 3) at instant inst (T,) comes within its radius r (K,) of a
+    sphere's centre C (n, K, 3) at that instant (only triangles whose circumscribing ball around
+    their vertex mean reaches the sphere are measured exactly)."""
     c = tri.mean(axis=1)
     rad = np.linalg.norm(tri - c[:, None], axis=-1).max(axis=1)
-    t, k = np.nonzero(np.linalg.norm(c[:, None] - C[None], axis=-1) <= rad[:, None] + r[None] * (1.0 + 1e-9))
-    return bool(len(t)) and bool(np.any(_point_triangle_distance(C[k], tri[t]) <= r[k] * (1.0 + 1e-9)))
+    t, k = np.nonzero(np.linalg.norm(c[:, None] - C[inst], axis=-1) <= rad[:, None] + r[None] * (1.0 + 1e-9))
+    return bool(len(t)) and bool(np.any(_point_triangle_distance(C[inst[t], k], tri[t]) <= r[k] * (1.0 + 1e-9)))
 
 
-def _in_front(C: np.ndarray, r: np.ndarray, x0: np.ndarray, A: np.ndarray, xyz: np.ndarray):
-    """(T, K) whether triangle t (camera frame, xyz (T, 3, 3)) lies in front of sphere k (C (K, 3),
-    r (K,); its silhouette x0, A) where their images overlap, none cutting into a sphere
-    (``_cuts``). The decision is taken on the sight line through the point
-    of the triangle's image (on the normalised plane, where a triangle's image is a straight
-    triangle) nearest the silhouette's centre in the ellipse's own disc coordinates: inside the
-    silhouette whenever the two images meet, and there the one sign the whole overlap has."""
-    T, K = len(xyz), len(r)
+def _in_front(C: np.ndarray, x0: np.ndarray, A: np.ndarray, xyz: np.ndarray, inst: np.ndarray) -> np.ndarray:
+    """(T, K) whether triangle t (camera frame, xyz (T, 3, 3), at instant inst (T,)) lies in front
+    of sphere k (C (n, K, 3); its silhouette x0 (n, K, 2), A (n, K, 2, 2)) where their images
+    overlap, none cutting into a sphere (``_cuts``). The decision is taken on the sight line
+    through the point of the triangle's image (on the normalised plane, where a triangle's image
+    is a straight triangle) nearest the silhouette's centre in the ellipse's own disc
+    coordinates: inside the silhouette whenever the two images meet, and there the one sign the
+    whole overlap has."""
+    T, K = len(xyz), C.shape[1]
     t = np.repeat(np.arange(T), K)
     k = np.tile(np.arange(K), T)
+    i = inst[t]
     x = xyz[t][..., :2] / xyz[t][..., 2:]  # (M, 3, 2) normalised
-    a, b, d = A[k, 0, 0], A[k, 0, 1], A[k, 1, 1]
-    rel = x - x0[k][:, None, :]
+    a, b, d = A[i, k, 0, 0], A[i, k, 0, 1], A[i, k, 1, 1]
+    rel = x - x0[i, k][:, None, :]
     wdisc = np.stack([a[:, None] * rel[..., 0] + b[:, None] * rel[..., 1], d[:, None] * rel[..., 1]], axis=-1)
     flip = _cross(wdisc[:, 1] - wdisc[:, 0], wdisc[:, 2] - wdisc[:, 0]) < 0.0
     wdisc = np.where(flip[:, None, None], wdisc[:, ::-1], wdisc)
     q = _closest_on_triangle(np.zeros((len(t), 2)), wdisc)
-    xq = np.stack([x0[k][:, 0] + q[:, 0] / a - q[:, 1] * b / (a * d), x0[k][:, 1] + q[:, 1] / d], axis=-1)
+    xq = np.stack([x0[i, k, 0] + q[:, 0] / a - q[:, 1] * b / (a * d), x0[i, k, 1] + q[:, 1] / d], axis=-1)
     ray = np.concatenate([xq, np.ones((len(t), 1))], axis=1)
     tri = xyz[t]
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = np.einsum("mi,mi->m", nrm, tri[:, 0]) / np.einsum("mi,mi->m", nrm, ray)
-    mid = np.einsum("mi,mi->m", ray, C[k]) / np.einsum("mi,mi->m", ray, ray)
+    mid = np.einsum("mi,mi->m", ray, C[i, k]) / np.einsum("mi,mi->m", ray, ray)
     return (depth < mid).reshape(T, K)
 
 
 def body_overlap_images(camera, centres: np.ndarray, radius: np.ndarray, brightness: np.ndarray, groups: list,
-                        triangles: list, cells: int = OCCLUSION_CELLS) -> list:
+                        triangles, cells: int = OCCLUSION_CELLS) -> list:
     """Per group (indices into the K spheres, box (u0, v0, width, height)), the mean over the n
     instants of ``centres`` (n, K, 3) of each sphere's brightness times its area visible past the
     other spheres and the bodies, and the bound on its error (module docstring): (image, bound),
     or None for a group this construction does not take (the caller draws it supersampled).
 
-    ``triangles``: per instant, ``body_triangles``'s (uv, xyz, all) or None."""
+    ``triangles``: ``body_triangles`` of the bodies at the same n instants (None: none taken)."""
     C = np.asarray(centres, float)
     n = C.shape[0]
     r = np.asarray(radius, float)
     bright = np.asarray(brightness, float)
-    if any(t is None for t in triangles):
+    if triangles is None:
         return [None] * len(groups)
     out = []
     for members, (u0, v0, w, h) in groups:
         members = np.asarray(members)
         corners = corner_grid(camera, np.array(u0), np.array(v0), w, h)  # (h+1, w+1, 2)
         x0, A = sphere_ellipses(C[:, members], r[members])  # (n, K, 2), (n, K, 2, 2)
-        K = len(members)
-        cov = box_coverage(camera, x0, A, np.broadcast_to(corners, (n, K) + corners.shape))  # (n, K, h, w)
-        image = np.zeros((h, w))
-        bound = np.zeros((h, w))
-        ok = True
-        for i in range(n):
-            res = _instant(camera, C[i, members], r[members], bright[members], x0[i], A[i], cov[i], triangles[i],
-                           u0, v0, w, h, cells)
-            if res is None:
-                ok = False
-                break
-            image += res[0]
-            bound += res[1]
-        out.append((image / n, bound / n) if ok else None)
+        cov = box_coverage(camera, x0, A, np.broadcast_to(corners, (n, len(members)) + corners.shape))  # (n, K, h, w)
+        out.append(_group(camera, C[:, members], r[members], bright[members], x0, A, cov, triangles, u0, v0, w, h,
+                          cells))
     return out
 
 
-def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, cells):
-    """One group at one instant: (value, bound) over its box, or None (not taken here)."""
-    K = len(r)
-    uv, xyz, every = tris
+def _group(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, cells):
+    """One group over its n instants: (value, bound) over its box, the means over the instants,
+    or None (not taken here). ``cov`` (n, K, h, w): each sphere's exact coverage alone."""
+    n, K = C.shape[:2]
+    uv, xyz, inst, every, every_inst = tris
     # a triangle (facing the camera or not) cutting into a sphere: left to the depth test
-    if len(every) and _cuts(C, r, every):
+    if len(every) and _cuts(C, r, every, every_inst):
         return None
-    # the triangles that reach the box (those whose projection touches it, a pixel of margin)
-    if len(uv):
-        reach = ((uv[..., 0].max(1) >= u0 - 1) & (uv[..., 0].min(1) <= u0 + w) & (uv[..., 1].max(1) >= v0 - 1)
-                 & (uv[..., 1].min(1) <= v0 + h))
-        uv, xyz = uv[reach], xyz[reach]
+    # the camera-facing triangles that reach the box (their projection touches it, a pixel of margin)
+    reach = ((uv[..., 0].max(1) >= u0 - 1) & (uv[..., 0].min(1) <= u0 + w) & (uv[..., 1].max(1) >= v0 - 1)
+             & (uv[..., 1].min(1) <= v0 + h))
+    uv, xyz, inst = uv[reach], xyz[reach], inst[reach]
     T = len(uv)
-    present = cov > 0.0  # (K, h, w)
-    if T == 0:
-        hidden_px = np.zeros((K, h, w))
-        pix_tri = None
-    else:
+    present = cov > 0.0  # (n, K, h, w)
+    hidden_px = np.zeros((n, K, h, w))
+    pix = None
+    if T:
         loc = uv - np.array([u0, v0], float)  # box-local pixel coordinates: pixel (j, i) is [j-.5, j+.5]
-        # camera-facing triangles of a closed body overlap only where it is not convex
-        if T > 1:
-            a, b = np.triu_indices(T, 1)
-            if np.any(convex_overlap_area(loc[a], loc[b]) > 1e-9):
-                return None
+        # camera-facing triangles of a closed body overlap in the image only where it is not convex
+        pa, pb = [], []
+        for i in np.unique(inst):
+            at = np.nonzero(inst == i)[0]
+            a, b = np.triu_indices(len(at), 1)
+            pa.append(at[a])
+            pb.append(at[b])
+        pa, pb = np.concatenate(pa), np.concatenate(pb)
+        if len(pa) and np.any(convex_overlap_area(loc[pa], loc[pb]) > 1e-9):
+            return None
         # pixels x triangles whose boxes meet: exact area fractions
         lo = np.clip(np.floor(loc.min(axis=1) + 0.5).astype(int), 0, [w - 1, h - 1])
         hi = np.clip(np.floor(loc.max(axis=1) + 0.5).astype(int), 0, [w - 1, h - 1])
-        tt, pp = [], []
-        for t in range(T):
-            jj, ii = np.meshgrid(np.arange(lo[t, 0], hi[t, 0] + 1), np.arange(lo[t, 1], hi[t, 1] + 1))
-            tt.append(np.full(jj.size, t))
-            pp.append(ii.ravel() * w + jj.ravel())
-        tt, pp = np.concatenate(tt), np.concatenate(pp)
-        pi, pj = pp // w, pp % w
+        nx, ny = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
+        cnt = nx * ny
+        tt = np.repeat(np.arange(T), cnt)
+        off = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        pj, pi = lo[tt, 0] + off % nx[tt], lo[tt, 1] + off // nx[tt]
         frac = _coverage_by_triangles(_squares(pj - 0.5, pi - 0.5, 1.0), loc[tt], math.sqrt(0.5))
         sel = frac > 0.0
         tt, pi, pj, frac = tt[sel], pi[sel], pj[sel], frac[sel]
         # in front of which sphere: once per triangle and sphere (step 2 of the module docstring)
-        front_tk = _in_front(C, r, x0, A, xyz)
-        kk, at = np.nonzero(present[:, pi, pj])
-        tk, ik, jk = tt[at], pi[at], pj[at]
-        front = front_tk[tk, kk]
-        hidden_px = np.zeros((K, h, w))
-        np.add.at(hidden_px, (kk[front], ik[front], jk[front]), frac[at][front])
+        front_tk = _in_front(C, x0, A, xyz, inst)
+        at, kk = np.nonzero(present[inst[tt], :, pi, pj])  # (pair, sphere) where the sphere is there
+        keep = front_tk[tt[at], kk]
+        at, kk = at[keep], kk[keep]
+        pix = (inst[tt[at]], kk, tt[at], pi[at], pj[at], frac[at])
+        np.add.at(hidden_px, pix[:2] + pix[3:5], pix[5])
         hidden_px = np.minimum(hidden_px, 1.0)
-        pix_tri = (kk[front], tk[front], ik[front], jk[front], frac[at][front])
     full = hidden_px >= 1.0 - _EPS
     part = (hidden_px > 0.0) & ~full
     vis = np.where(full, 0.0, np.where(part, cov * (1.0 - hidden_px), cov))  # exact unless both partial
     live = present & ~full
-    need = (live & part & (cov < 1.0)).any(axis=0) | (live.sum(axis=0) >= 2)  # (h, w)
-    value = np.einsum("k,khw->hw", bright, vis)
-    bound = np.zeros((h, w))
-    if not need.any():
-        return value, bound
-    pv, pu = np.nonzero(need)
-    P = len(pv)
-    N = cells
-    sub = corner_grid(camera, u0 + pu, v0 + pv, 1, 1, N)  # (P, N+1, N+1, 2)
-    index = np.full((h, w), -1)
-    index[pv, pu] = np.arange(P)
+    need = (live & part & (cov < 1.0)).any(axis=1) | (live.sum(axis=1) >= 2)  # (n, h, w)
+    value = np.einsum("k,nkhw->nhw", bright, vis)
+    bound = np.zeros((n, h, w))
+    if need.any():
+        _cells(camera, C, bright, x0, A, live, pix, loc if T else None, need, value, bound, u0, v0, cells)
+    return value.mean(axis=0), bound.mean(axis=0)
+
+
+def _cells(camera, C, bright, x0, A, live, pix, loc, need, value, bound, u0, v0, N):
+    """The pixels ``need`` (n, h, w) on N x N sub-cells (module docstring, step 3): their values
+    and bounds written into ``value`` and ``bound`` (n, h, w)."""
+    n, K = C.shape[:2]
+    h, w = need.shape[1:]
+    ip, pv, pu = np.nonzero(need)
+    P = len(ip)
+    flat, back = np.unique(pv * w + pu, return_inverse=True)
+    sub = corner_grid(camera, u0 + flat % w, v0 + flat // w, 1, 1, N)[back.ravel()]  # (P, N+1, N+1, 2)
+    index = np.full((n, h, w), -1)
+    index[ip, pv, pu] = np.arange(P)
     # the body's area fraction per cell, per sphere it hides
     hidden = np.zeros((K, P, N, N))
-    if pix_tri is not None and len(pix_tri[0]):
-        kf, tf, if_, jf, ff = pix_tri
-        m = index[if_, jf] >= 0
-        kf, tf, ff, pf = kf[m], tf[m], ff[m], index[if_, jf][m]
-        whole = ff >= 1.0 - _EPS
-        for k, t, p in zip(kf[whole], tf[whole], pf[whole]):
-            hidden[k, p] = 1.0
+    if pix is not None and len(pix[0]):
+        ii, kk, tt, pi, pj, frac = pix
+        p = index[ii, pi, pj]
+        m = p >= 0
+        kk, tt, frac, p = kk[m], tt[m], frac[m], p[m]
+        whole = frac >= 1.0 - _EPS
+        hidden[kk[whole], p[whole]] = 1.0
         cut = ~whole
         if cut.any():
-            kc, tc, pc = kf[cut], tf[cut], pf[cut]
-            g = (np.arange(N) / N - 0.5)
+            kc, tc, pc = kk[cut], tt[cut], p[cut]
+            g = np.arange(N) / N - 0.5
             cu = pu[pc][:, None, None] + g[None, None, :]
             cv = pv[pc][:, None, None] + g[None, :, None]
             cu, cv = np.broadcast_arrays(cu, cv)
@@ -361,14 +359,16 @@ def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, cells):
             fr = _coverage_by_triangles(sq, np.repeat(loc[tc], N * N, axis=0), math.sqrt(0.5) / N).reshape(-1, N, N)
             np.add.at(hidden, (kc, pc), fr)
         hidden = np.minimum(hidden, 1.0)
-    order = np.argsort(np.linalg.norm(C, axis=1))
+    order = np.argsort(np.linalg.norm(C, axis=-1), axis=1, kind="stable")  # (n, K): nearest first
     uncovered = np.ones((P, N, N))
     new = np.zeros(P)
     err = np.zeros(P)
-    for k in order:
-        mine = live[k, pv, pu][:, None, None]
-        s = np.where(mine, box_coverage(camera, x0[k][None], A[k][None], sub), 0.0)  # (P, N, N)
-        u = hidden[k]
+    rows = np.arange(P)
+    for j in range(K):
+        k = order[ip, j]  # (P,): each pixel's j-th nearest sphere at its instant
+        mine = live[ip, k, pv, pu][:, None, None]
+        s = np.where(mine, box_coverage(camera, x0[ip, k], A[ip, k], sub), 0.0)  # (P, N, N)
+        u = hidden[k, rows]
         f = 1.0 - uncovered
         o = 1.0 - uncovered * (1.0 - u)
         o_lo, o_hi = np.maximum(f, u), np.minimum(1.0, f + u)
@@ -378,6 +378,5 @@ def _instant(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, cells):
         new += bright[k] * seen.mean(axis=(1, 2))
         err += bright[k] * cell.mean(axis=(1, 2))
         uncovered = uncovered * (1.0 - s)
-    value[pv, pu] = new
-    bound[pv, pu] = err
-    return value, bound
+    value[ip, pv, pu] = new
+    bound[ip, pv, pu] = err

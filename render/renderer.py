@@ -295,7 +295,7 @@ class Renderer:
             # cutting into a sphere, a non-convex or open one) stays with the supersampled path
             from .occlusion import body_overlap_images, body_triangles
 
-            tris = [body_triangles(camera, bodies, ZNEAR_MM, i) for i in range(C.shape[0])]
+            tris = body_triangles(camera, bodies, ZNEAR_MM)
             groups = [(tiles[g][1], (tiles[g][0][0], tiles[g][0][1], tiles[g][0][2] - tiles[g][0][0] + 1,
                                      tiles[g][0][3] - tiles[g][0][1] + 1)) for g in drawn_by_gl]
             left = []

@@ -193,7 +193,7 @@ def stated_bound(camera, C, V, F, radius_mm, box):
     """``occlusion.body_overlap_images``'s own bound over the box (and that it takes the group)."""
     C = np.asarray(C, float)[:, None, :]
     bodies = Bodies(((np.asarray(V, float), F),))
-    tris = [occlusion.body_triangles(camera, bodies, ZNEAR_MM, i) for i in range(len(C))]
+    tris = occlusion.body_triangles(camera, bodies, ZNEAR_MM)
     (res,) = occlusion.body_overlap_images(camera, C, np.array([radius_mm]), np.ones(1), [([0], box)], tris)
     assert res is not None, "the new path takes a box wholly in front of the sphere"
     return res
@@ -290,7 +290,7 @@ def test_a_body_cutting_into_a_sphere_is_left_to_the_supersampled_path(renderer)
     V, F = box_mesh((20.0, 20.0, 20.0), (0.1, 0.2, 0.3), C + np.array([8.0, 6.0, -6.0]))  # overlaps the sphere
     u0, v0, w, h = _box_of(ref_silhouette(camera, C, radius_mm))
     bodies = Bodies(((V[None], F),))
-    tris = [occlusion.body_triangles(camera, bodies, ZNEAR_MM, 0)]
+    tris = occlusion.body_triangles(camera, bodies, ZNEAR_MM)
     assert occlusion.body_overlap_images(camera, C[None, None], np.array([radius_mm]), np.ones(1),
                                          [([0], (u0, v0, w, h))], tris) == [None]
     new, _ = renderer.coverage(camera, Spheres(C[None, None], np.array([radius_mm]), np.ones(1)), bodies,
@@ -325,9 +325,9 @@ def test_an_open_mesh_is_left_to_the_supersampled_path():
     camera-facing triangles: ``body_triangles`` says so (None)."""
     V, F = box_mesh((20.0, 20.0, 20.0), (0.0, 0.0, 0.0), (0.0, 0.0, 500.0))
     camera = CAMERAS["pinhole"]
-    assert occlusion.body_triangles(camera, Bodies(((V[None], F),)), ZNEAR_MM, 0) is not None
-    assert occlusion.body_triangles(camera, Bodies(((V[None], F[2:]),)), ZNEAR_MM, 0) is None
-    assert occlusion.body_triangles(camera, Bodies(((V[None], F[:, ::-1]),)), ZNEAR_MM, 0) is None  # inward
+    assert occlusion.body_triangles(camera, Bodies(((V[None], F),)), ZNEAR_MM) is not None
+    assert occlusion.body_triangles(camera, Bodies(((V[None], F[2:]),)), ZNEAR_MM) is None
+    assert occlusion.body_triangles(camera, Bodies(((V[None], F[:, ::-1]),)), ZNEAR_MM) is None  # inward
 
 
 def test_the_convex_overlap_area_is_the_clipped_polygons_area():
