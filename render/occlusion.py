@@ -45,9 +45,14 @@ lens the true image of an edge is a curve within that edge's sagitta of the chor
 the renderer's, as before, not part of this bound.
 
 Motion blur: every instant of the analytic path's (``frames.choose_instants``) is resolved
-exactly as above and the image is their mean; the time quadrature's bound (a coverage whose
-slope has bounded variation) holds for a pixel's body-masked coverage as for a bare marker's, as
-long as the body's edge crosses the pixel no faster than the marker: see docs/pipeline.md.
+exactly as above and the image is their mean. The time quadrature's bound there takes the slope
+of a bare silhouette's coverage to vary by at most V = 4 sqrt(2) a pixel crossing; a pixel's
+visible area is bounded by the rim's arc and the body's straight edges, the slope is the sum over
+those pieces of their normal speed times their length inside the pixel, and a straight edge's
+length inside the pixel rises to at most the diagonal and falls back once, so each edge across
+the pixel adds up to as much again: with a body the midpoint rule's error can reach twice what
+the instants were chosen for (0.2 % of the peak instead of 0.1 %). The instants are not raised
+for it (a limitation, stated in docs/pipeline.md; measured 1e-4 of the peak).
 """
 
 from __future__ import annotations
@@ -339,7 +344,15 @@ def _cells(camera, C, bright, x0, A, live, pix, loc, need, value, bound, u0, v0,
     sub = corner_grid(camera, u0 + flat % w, v0 + flat // w, 1, 1, N)[back.ravel()]  # (P, N+1, N+1, 2)
     index = np.full((n, h, w), -1)
     index[ip, pv, pu] = np.arange(P)
-    # the body's area fraction per cell, per sphere it hides
+    order = np.argsort(np.linalg.norm(C, axis=-1), axis=1, kind="stable")  # (n, K): nearest first
+    nearest = [order[ip, j] for j in range(K)]  # (P,) each: each pixel's j-th nearest sphere at its instant
+    cover = []  # the spheres' exact coverage per cell, nearest first
+    for k in nearest:
+        mine = live[ip, k, pv, pu][:, None, None]
+        cover.append(np.where(mine, box_coverage(camera, x0[ip, k], A[ip, k], sub), 0.0))  # (P, N, N)
+    lit = np.any([c > 0.0 for c in cover], axis=0)  # (P, N, N): cells some sphere reaches
+    # the body's area fraction per cell, per sphere it hides (only where a sphere is: elsewhere
+    # every term below is 0 whatever it hides)
     hidden = np.zeros((K, P, N, N))
     if pix is not None and len(pix[0]):
         ii, kk, tt, pi, pj, frac = pix
@@ -355,19 +368,17 @@ def _cells(camera, C, bright, x0, A, live, pix, loc, need, value, bound, u0, v0,
             cu = pu[pc][:, None, None] + g[None, None, :]
             cv = pv[pc][:, None, None] + g[None, :, None]
             cu, cv = np.broadcast_arrays(cu, cv)
-            sq = _squares(cu.ravel(), cv.ravel(), 1.0 / N)
-            fr = _coverage_by_triangles(sq, np.repeat(loc[tc], N * N, axis=0), math.sqrt(0.5) / N).reshape(-1, N, N)
+            on = lit[pc]  # (M, N, N)
+            fr = np.zeros(on.shape)
+            sq = _squares(cu[on], cv[on], 1.0 / N)
+            fr[on] = _coverage_by_triangles(sq, loc[np.broadcast_to(tc[:, None, None], on.shape)[on]], math.sqrt(0.5) / N)
             np.add.at(hidden, (kc, pc), fr)
         hidden = np.minimum(hidden, 1.0)
-    order = np.argsort(np.linalg.norm(C, axis=-1), axis=1, kind="stable")  # (n, K): nearest first
     uncovered = np.ones((P, N, N))
     new = np.zeros(P)
     err = np.zeros(P)
     rows = np.arange(P)
-    for j in range(K):
-        k = order[ip, j]  # (P,): each pixel's j-th nearest sphere at its instant
-        mine = live[ip, k, pv, pu][:, None, None]
-        s = np.where(mine, box_coverage(camera, x0[ip, k], A[ip, k], sub), 0.0)  # (P, N, N)
+    for k, s in zip(nearest, cover):
         u = hidden[k, rows]
         f = 1.0 - uncovered
         o = 1.0 - uncovered * (1.0 - u)

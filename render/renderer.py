@@ -2,8 +2,9 @@
 
 Two ways to integrate a pixel (``method``): ``"analytic"`` (the default of ``RenderSettings``)
 computes the exact covered area of each sphere's silhouette in each pixel at each instant
-(``render.coverage``; in a fragment shader without a lens, in numpy otherwise, and supersampled
-where a tool body crosses a marker); ``"supersampled"``, described below, is the reference path.
+(``render.coverage``; in a fragment shader without a lens, in numpy otherwise; where a tool body
+crosses a marker, less the body's exact area, ``render.occlusion``, or supersampled in the cases
+that module leaves: a body cutting into a sphere, a rolling shutter, the cosine profile); ``"supersampled"``, described below, is the reference path.
 
 For every camera and frame the renderer picks instants over *that camera's* exposure window
 (midpoint rule; their number follows the motion in pixels, see ``RenderSettings``), places every
@@ -157,8 +158,10 @@ class Renderer:
         ``method="analytic"``: every pixel's exact covered area at each instant
         (``render.coverage``), or with ``profile_exponent`` its integral of cos(theta)^n over
         that area (``render.profile``), no sub-pixel offsets and no ``supersampling``; groups of
-        markers that a tool body's triangles reach are still drawn supersampled through OpenGL,
-        the depth test deciding what the body hides.
+        markers that a tool body's triangles reach lose the body's exact area
+        (``render.occlusion``), or, where that module does not take them (a body cutting into a
+        sphere, an open or non-convex mesh across it, the cosine profile), are drawn supersampled
+        through OpenGL, the depth test deciding what the body hides.
         """
         regions, drawn = self.coverage_regions(camera, spheres, bodies, supersampling=supersampling,
                                                profile_exponent=profile_exponent, margin_px=margin_px,
@@ -272,7 +275,8 @@ class Renderer:
                         bodies: Bodies, supersampling: int, n_rim: int, ellipses: tuple | None = None,
                         profile_exponent: float | None = None) -> None:
         """Add each group's exact coverage (``render.coverage.coverage_image``) to its region's
-        canvas; a group that a body's triangles reach goes to ``_draw_tiles`` instead.
+        canvas; a group that a body's triangles reach goes to ``render.occlusion`` (flat profile)
+        and, where that does not take it, to ``_draw_tiles``.
         ``ellipses``: the markers' silhouettes and pixel bounds, ``(x0, A, bounds)``, where the
         caller has them (``coverage.sphere_ellipses``, ``coverage.pixel_bounds``).
 
@@ -745,24 +749,23 @@ def _paste(image: np.ndarray, blk: np.ndarray, u0: int, v0: int):
 
 def _body_triangles(camera: Camera, bodies: Bodies, box):
     """Per instant, the (projected vertices (V, 3: u, v, z), faces) of body triangles wholly in
-    front of the camera whose projection may touch ``box``; None without bodies."""
+    front of the camera whose projection may touch ``box``; None without bodies. Each body's
+    vertices are projected at all its instants at once (``Camera.project`` is elementwise: the
+    same values as one instant at a time)."""
     if not bodies.items:
         return None
     u0, v0, u1, v1 = box
     n = bodies.items[0][0].shape[0]
     out = [[] for _ in range(n)]
     for verts, faces in bodies.items:
-        for i in range(n):
-            v = verts[i]
-            front = v[:, 2] > ZNEAR_MM
-            uv = camera.project(np.where(front[:, None], v, np.nan))
-            fv = faces[np.all(front[faces], axis=1)]
-            if not len(fv):
-                continue
-            tri = uv[fv]  # (F, 3, 2)
-            keep = ((tri[..., 0].max(1) >= u0 - 1) & (tri[..., 0].min(1) <= u1 + 1)
-                    & (tri[..., 1].max(1) >= v0 - 1) & (tri[..., 1].min(1) <= v1 + 1))
-            fv = fv[keep]
-            if len(fv):
-                out[i].append((np.concatenate([uv, v[:, 2:3]], axis=1), fv))
+        verts = np.asarray(verts, float)
+        front = verts[..., 2] > ZNEAR_MM  # (n, V)
+        uv = camera.project(np.where(front[..., None], verts, np.nan))  # (n, V, 2)
+        tri = uv[:, faces]  # (n, F, 3, 2)
+        with np.errstate(invalid="ignore"):
+            keep = (np.all(front[:, faces], axis=2)
+                    & (tri[..., 0].max(2) >= u0 - 1) & (tri[..., 0].min(2) <= u1 + 1)
+                    & (tri[..., 1].max(2) >= v0 - 1) & (tri[..., 1].min(2) <= v1 + 1))
+        for i in np.nonzero(keep.any(axis=1))[0]:
+            out[i].append((np.concatenate([uv[i], verts[i][:, 2:3]], axis=1), faces[keep[i]]))
     return out
