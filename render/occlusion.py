@@ -220,6 +220,18 @@ def _cuts(C: np.ndarray, r: np.ndarray, tri: np.ndarray, inst: np.ndarray) -> bo
     return bool(len(t)) and bool(np.any(_point_triangle_distance(C[inst[t], k], tri[t]) <= r[k] * (1.0 + 1e-9)))
 
 
+def _pairs_within(label: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (a, b), a before b in a stable sort by ``label`` (T,), of indices with the same
+    label."""
+    order = np.argsort(label, kind="stable")
+    sl = label[order]
+    end = np.searchsorted(sl, sl, side="right")  # one past each one's block
+    cnt = end - np.arange(len(sl)) - 1
+    first = np.repeat(np.arange(len(sl)), cnt)
+    off = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    return order[first], order[first + 1 + off]
+
+
 def _in_front(C: np.ndarray, x0: np.ndarray, A: np.ndarray, xyz: np.ndarray, inst: np.ndarray) -> np.ndarray:
     """(T, K) whether triangle t (camera frame, xyz (T, 3, 3), at instant inst (T,)) lies in front
     of sphere k (C (n, K, 3); its silhouette x0 (n, K, 2), A (n, K, 2, 2)) where their images
@@ -293,13 +305,7 @@ def _group(camera, C, r, bright, x0, A, cov, tris, u0, v0, w, h, cells):
     if T:
         loc = uv - np.array([u0, v0], float)  # box-local pixel coordinates: pixel (j, i) is [j-.5, j+.5]
         # camera-facing triangles of a closed body overlap in the image only where it is not convex
-        pa, pb = [], []
-        for i in np.unique(inst):
-            at = np.nonzero(inst == i)[0]
-            a, b = np.triu_indices(len(at), 1)
-            pa.append(at[a])
-            pb.append(at[b])
-        pa, pb = np.concatenate(pa), np.concatenate(pb)
+        pa, pb = _pairs_within(inst)
         if len(pa) and np.any(convex_overlap_area(loc[pa], loc[pb]) > 1e-9):
             return None
         # pixels x triangles whose boxes meet: exact area fractions
