@@ -63,8 +63,13 @@ import numpy as np
 
 from .coverage import box_coverage, corner_grid, sphere_ellipses
 
-#: sub-cells per pixel axis where a body's edge and a silhouette's rim cross the same pixel
+#: sub-cells per pixel axis where a body's edge and a silhouette's rim cross the same pixel: the
+#: bound falls as 1 / N^2 (a few cells per crossing, each at most 1 / N^2 of the pixel); measured
+#: in tests/render/test_body_overlap.py's scenes, largest 3.8e-3 of the peak at 8, 9.5e-4 at 16,
+#: 1.9e-4 at 32: 16 is the smallest under the issue's 0.2 %, the sphere overlaps' OVERLAP_CELLS too
 OCCLUSION_CELLS = 16
+#: a pixel or cell whose hidden fraction is within this of 1 is taken as wholly hidden (float64
+#: sums of a few exact areas of order 1)
 _EPS = 1e-12
 
 
@@ -377,7 +382,8 @@ def _cells(camera, C, bright, x0, A, live, pix, loc, need, value, bound, u0, v0,
             on = lit[pc]  # (M, N, N)
             fr = np.zeros(on.shape)
             sq = _squares(cu[on], cv[on], 1.0 / N)
-            fr[on] = _coverage_by_triangles(sq, loc[np.broadcast_to(tc[:, None, None], on.shape)[on]], math.sqrt(0.5) / N)
+            tri = loc[np.broadcast_to(tc[:, None, None], on.shape)[on]]
+            fr[on] = _coverage_by_triangles(sq, tri, math.sqrt(0.5) / N)
             np.add.at(hidden, (kc, pc), fr)
         hidden = np.minimum(hidden, 1.0)
     uncovered = np.ones((P, N, N))

@@ -4,7 +4,8 @@ Two ways to integrate a pixel (``method``): ``"analytic"`` (the default of ``Ren
 computes the exact covered area of each sphere's silhouette in each pixel at each instant
 (``render.coverage``; in a fragment shader without a lens, in numpy otherwise; where a tool body
 crosses a marker, less the body's exact area, ``render.occlusion``, or supersampled in the cases
-that module leaves: a body cutting into a sphere, a rolling shutter, the cosine profile); ``"supersampled"``, described below, is the reference path.
+that module leaves: a body cutting into a sphere, a rolling shutter, the cosine profile);
+``"supersampled"``, described below, is the reference path.
 
 For every camera and frame the renderer picks instants over *that camera's* exposure window
 (midpoint rule; their number follows the motion in pixels, see ``RenderSettings``), places every
