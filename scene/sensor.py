@@ -197,26 +197,43 @@ class Sensor:
             return self.digitise(self.electrons(coverage, exposure_s), rng)
         H, W = coverage.shape
         A = SparseImage.ALIGN_PX
-        aligned = all(u0 % A == 0 and ((u0 + b.shape[1]) % A == 0 or u0 + b.shape[1] == W)
-                      for _, u0, b in coverage.regions)
+        blocks = [b for _, _, b in coverage.regions]
+        # per region: v0, u0, height, width (Python ints: a frame has one region a marker or so)
+        at = np.array([(v0, u0) + b.shape for v0, u0, b in coverage.regions], dtype=np.int64).reshape(-1, 4)
+        v0s, u0s, hs, ws = at.T
+        aligned = bool(np.all((u0s % A == 0) & (((u0s + ws) % A == 0) | (u0s + ws == W))))
         if (self.background_flux_e_per_s > 0.0 or coverage.pad_px < self.blur_reach_px
-                or coverage.area_px > (H * W) // 4 or (self.psf_sigma_px > 0.0 and not aligned)):
+                or int(np.sum(hs * ws)) > (H * W) // 4 or (self.psf_sigma_px > 0.0 and not aligned)):
             return self.digitise(self.electrons(coverage.dense(), exposure_s), rng)
-        regions = [(v0, u0, self.electrons(b, exposure_s)) for v0, u0, b in coverage.regions]
+        # Every region's pixels one after another, raster order within each, as one array: the
+        # electrons are pixel by pixel (the PSF's blur, region by region, reaches no further than
+        # its padding), so a pass over all regions together gives each pixel what a pass over its
+        # region gives, to the bit, in one numpy call instead of one a region.
+        if self.psf_sigma_px > 0.0:
+            e = [self.electrons(b, exposure_s) for b in blocks]
+            flat = np.concatenate([x.reshape(-1) for x in e]) if e else np.zeros(0, np.float32)
+        else:
+            flat = self.electrons(np.concatenate([b.reshape(-1) for b in blocks]) if blocks
+                                  else np.zeros(0, np.float32), exposure_s)
+        sizes = hs * ws
+        starts = np.cumsum(sizes) - sizes
         if rng is None:
             out = _full_image((H, W), self._to_dn(np.zeros(1, np.float32))[0], self.dtype)
-            for v0, u0, e in regions:
-                out[v0:v0 + e.shape[0], u0:u0 + e.shape[1]] = self._to_dn(np.minimum(e, np.float32(self.full_well_e)))
+            dn = self._to_dn(np.minimum(flat, np.float32(self.full_well_e)))
+            for (v0, u0, h, w), s0 in zip(at.tolist(), starts.tolist()):
+                out[v0:v0 + h, u0:u0 + w] = dn[s0:s0 + h * w].reshape(h, w)
             return out
-        where, values = [], []
-        for v0, u0, e in regions:
-            r, c = np.nonzero(e > 0)
-            where.append((r + v0) * W + (c + u0))
-            values.append(e[r, c])
-        where = np.concatenate(where) if where else np.zeros(0, np.intp)
-        values = np.concatenate(values) if values else np.zeros(0, np.float32)
+        pos = np.flatnonzero(flat > 0)  # the lit pixels, region by region, each region's in raster order
+        values = flat[pos]
+        k = np.searchsorted(starts, pos, side="right") - 1  # the region of each
+        local = pos - starts[k]
+        row = local // ws[k]
+        where = (row + v0s[k]) * W + (local - row * ws[k] + u0s[k])
         pmf, levels = self._dark_pmf()
         if len(where) > (H * W) // 4 or 1.0 - pmf[int(np.argmax(pmf))] > 0.05:
+            regions = []
+            for (v0, u0, h, w), s0 in zip(at.tolist(), starts.tolist()):
+                regions.append((v0, u0, flat[s0:s0 + h * w].reshape(h, w)))
             return self.digitise(SparseImage((H, W), tuple(regions)).dense(), rng)
         order = np.argsort(where, kind="stable")  # digitise draws the lit pixels in raster order
         return self._digitise_sparse((H, W), where[order], values[order], rng)
