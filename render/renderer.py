@@ -383,39 +383,52 @@ class Renderer:
         tr, det = np.sum(edge_sq, axis=-1), 1.0 / inv_det
         semi = 1.0 / np.sqrt(np.maximum(0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det * det, 0.0))), 1e-300))
 
+        # Per marker, its instants' texels as far as they do not depend on the tile (marker-major,
+        # (k, n, 4, 4), so that a page gathers whole rows): the centre (the tile's first pixel is
+        # subtracted per page), M's rows, the weight and 1 / det M, the box (set per page) and
+        # |M e_x|^2, |M e_y|^2 and their inverses; and the pixel boxes, (k, n, 2) each
+        base = np.empty((C.shape[1], n, 4, 4))
+        base[:, :, 0, :2] = c.transpose(1, 0, 2)
+        base[:, :, 0, 2:] = M[:, :, 0].transpose(1, 0, 2)  # m00, m01
+        base[:, :, 1, :2] = M[:, :, 1].transpose(1, 0, 2)  # m10, m11
+        base[:, :, 1, 2] = (bright / n)[:, None]
+        base[:, :, 1, 3] = inv_det.T
+        base[:, :, 3, :2] = edge_sq.transpose(1, 0, 2)  # |e1|^2, |e2|^2: a pixel's edges in disc units
+        base[:, :, 3, 2:] = 1.0 / base[:, :, 3, :2]
+        # the pixel boxes' and the centres' coordinates apart, (k, n) each: numpy's loops then run
+        # over the instants, not over an axis of two
+        lo_k, hi_k = lo.transpose(2, 1, 0).astype(float), hi.transpose(2, 1, 0).astype(float)  # (2, k, n)
+        c_k = np.ascontiguousarray(c.transpose(2, 1, 0))
+        semi_k = np.ascontiguousarray(semi.T)
+
         def caps(ks, ax, ay):
             # one quad per (tile, member): the member's instants, four texels each
             page = [mine[k] for k in ks]
             kk = np.concatenate([t[1] for t in page])
             count = np.array([len(t[1]) for t in page])
-            corner = np.repeat(np.array([t[0][:2] for t in page], float), count, axis=0)  # (P, 2): u0, v0
-            far = np.repeat(np.array([t[0][2:] for t in page], float), count, axis=0)
+            box = np.repeat(np.array([t[0] for t in page], float), count, axis=0)  # (P, 4): u0, v0, u1, v1
             at = np.repeat(np.stack([ax, ay], axis=1).astype(float), count, axis=0)
-            qlo = np.maximum(lo[:, kk], corner)  # (n, P, 2)
-            qhi = np.minimum(hi[:, kk], far)
-            live = np.all(qhi >= qlo, axis=-1)  # (n, P)
-            tex = np.empty((len(kk), n, 4, 4))
-            tex[:, :, 0, :2] = (c[:, kk] - corner).transpose(1, 0, 2)  # the centre from the tile's first pixel
-            tex[:, :, 0, 2:] = M[:, kk, 0].transpose(1, 0, 2)  # m00, m01
-            tex[:, :, 1, :2] = M[:, kk, 1].transpose(1, 0, 2)  # m10, m11
-            tex[:, :, 1, 2] = (bright[kk] / n)[:, None]
-            tex[:, :, 1, 3] = inv_det[:, kk].T
-            box = np.concatenate([qlo - corner, qhi - corner], axis=-1).transpose(1, 0, 2)  # (P, n, 4) tile pixels
-            tex[:, :, 2] = np.where(live.T[..., None], box, [1.0, 1.0, 0.0, 0.0])  # an empty box: skipped
-            q = edge_sq[:, kk].transpose(1, 0, 2)  # |e1|^2, |e2|^2: a pixel's edges in disc units
-            tex[:, :, 3, :2] = q
-            tex[:, :, 3, 2:] = 1.0 / q
-            big = np.iinfo(np.int64).max
-            ulo = np.where(live[..., None], qlo, big).min(axis=0)  # (P, 2): the union of the live boxes
-            uhi = np.where(live[..., None], qhi, -big).max(axis=0)
-            keep = live.any(axis=0)
+            tex = base[kk]
+            xy, qlo, qhi = [], [], []
+            for d in (0, 1):
+                corner = box[:, d:d + 1]
+                xy.append(c_k[d][kk] - corner)  # the centre from the tile's first pixel
+                qlo.append(np.maximum(lo_k[d][kk], corner))  # (P, n)
+                qhi.append(np.minimum(hi_k[d][kk], box[:, 2 + d:3 + d]))
+                tex[:, :, 0, d] = xy[d]
+                tex[:, :, 2, d] = qlo[d] - corner  # the instant's box in tile pixels
+                tex[:, :, 2, 2 + d] = qhi[d] - corner
+            live = (qhi[0] >= qlo[0]) & (qhi[1] >= qlo[1])  # (P, n)
+            tex[~live, 2] = [1.0, 1.0, 0.0, 0.0]  # an empty box: skipped
+            keep = live.any(axis=1)
             quads = np.empty((len(kk), 13))
-            quads[:, :2] = at + ulo - corner  # the quad's atlas box (pixel edges)
-            quads[:, 2:4] = at + uhi - corner + 1
+            for d in (0, 1):  # the quad's atlas box (pixel edges): the union of the live boxes
+                quads[:, d] = at[:, d] + np.where(live, qlo[d], np.inf).min(axis=1) - box[:, d]
+                quads[:, 2 + d] = at[:, d] + np.where(live, qhi[d], -np.inf).max(axis=1) - box[:, d] + 1
             quads[:, 4:6] = at
             quads[:, 6] = 4 * n * np.arange(len(kk))
             quads[:, 7] = n
-            quads[:, 8:13] = _streak_reach(tex[:, :, 0, :2], semi[:, kk].T, live.T)
+            quads[:, 8:13] = _streak_reach(xy[0], xy[1], semi_k[kk], live)
             return quads[keep], tex.reshape(-1, 4)
 
         def read(atlas, ks, ax, ay):
@@ -665,23 +678,27 @@ def _strip_batch(image: np.ndarray, job: tuple, faces: np.ndarray, offsets: np.n
     return Batch(h * n, (tw, th), caps, read, bodies if body_tris is not None else None)
 
 
-def _streak_reach(centres: np.ndarray, semi: np.ndarray, live: np.ndarray) -> np.ndarray:
-    """(P, 5): per marker, the first and last live centre (P, n, 2, tile pixels) and a reach: a
-    pixel meets the silhouette at instant i only if its centre lies within semi_i + sqrt(2) / 2
-    of centre i, which is within dist(centre i, the segment) of the segment, so beyond the
-    largest sum (plus 1e-3 px for the shader's float32) it meets none."""
-    n = centres.shape[1]
-    idx = np.arange(n)
-    i0 = np.where(live, idx, n).min(axis=1).clip(max=n - 1)
-    i1 = np.where(live, idx, -1).max(axis=1).clip(min=0)
-    rows = np.arange(len(centres))
-    a, b = centres[rows, i0], centres[rows, i1]
-    ab = b - a
-    s = np.clip(np.sum((centres - a[:, None]) * ab[:, None], axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300)[:, None],
-                0.0, 1.0)
-    off = np.linalg.norm(centres - a[:, None] - s[..., None] * ab[:, None], axis=-1)
+def _streak_reach(x: np.ndarray, y: np.ndarray, semi: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """(P, 5): per marker, the first and last live centre (its coordinates x, y: (P, n), tile
+    pixels) and a reach: a pixel meets the silhouette at instant i only if its centre lies
+    within semi_i + sqrt(2) / 2 of centre i, which is within dist(centre i, the segment) of the
+    segment, so beyond the largest sum (plus 1e-3 px for the shader's float32) it meets none.
+
+    Worked on the two coordinates apart (a sum over an axis of two is the sum of the two, in
+    the same order: the same bits as the vector form, at a fraction of numpy's calls)."""
+    P, n = x.shape
+    any_live = live.any(axis=1)
+    i0 = np.where(any_live, live.argmax(axis=1), n - 1)  # the first live instant (the last if none)
+    i1 = np.where(any_live, n - 1 - live[:, ::-1].argmax(axis=1), 0)  # the last (the first if none)
+    rows = np.arange(P)
+    ax, ay, bx, by = x[rows, i0], y[rows, i0], x[rows, i1], y[rows, i1]
+    abx, aby = bx - ax, by - ay
+    dx, dy = x - ax[:, None], y - ay[:, None]
+    s = np.clip((dx * abx[:, None] + dy * aby[:, None]) / np.maximum(abx * abx + aby * aby, 1e-300)[:, None], 0.0, 1.0)
+    ex, ey = dx - s * abx[:, None], dy - s * aby[:, None]
+    off = np.sqrt(ex * ex + ey * ey)
     reach = np.where(live, semi + math.sqrt(0.5) + off, 0.0).max(axis=1) + 1e-3
-    return np.concatenate([a, b, reach[:, None]], axis=1)
+    return np.stack([ax, ay, bx, by, reach], axis=1)
 
 
 def _exact_images(camera: Camera, C: np.ndarray, r: np.ndarray, bright: np.ndarray, groups: list,
