@@ -262,6 +262,8 @@ def _merge_few(boxes: np.ndarray) -> list[np.ndarray]:
 def _union_groups(parent, pairs) -> list[np.ndarray]:
     """Union-find over ``pairs`` in their order; the groups by ascending root, each ascending."""
     parent = list(parent)
+    if not pairs and parent == list(range(len(parent))):  # every box its own group: views of one array
+        return list(np.arange(len(parent), dtype=np.intp).reshape(-1, 1))
 
     def find(i):
         while parent[i] != i:
@@ -358,7 +360,7 @@ def _disjoint_arrays(boxes: np.ndarray, pad_px: int, width: int, height: int, al
         bl = b.tolist()  # (each group's extent on Python ints: one numpy call a group was most of it)
         b = np.array([[min(bl[g][0] for g in grp), min(bl[g][1] for g in grp), max(bl[g][2] for g in grp),
                        max(bl[g][3] for g in grp)] for grp in groups])
-    return [(tuple(int(v) for v in box), m) for box, m in zip(b, members)]
+    return [(tuple(box), m) for box, m in zip(b.tolist(), members)]
 
 
 def _disjoint_few(boxes: list, pad_px: int, width: int, height: int, align_px: int) -> list:
