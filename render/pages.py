@@ -68,10 +68,6 @@ class Batch:
     bodies: Callable | None = None
     cost: object = 0
 
-    def size(self, k: int) -> tuple[int, int]:
-        tw, th = self.slot
-        return (int(tw[k]), int(th[k])) if np.ndim(tw) else (int(tw), int(th))
-
     def far_corner(self, ks: np.ndarray, ax: np.ndarray, ay: np.ndarray) -> tuple[int, int]:
         """The right and bottom edge of tiles ``ks`` laid at ``ax, ay``."""
         tw, th = self.slot
@@ -158,12 +154,15 @@ class PageBuilder:
     def add(self, batch: Batch) -> None:
         """Lay ``batch``'s tiles on the current page, drawing and starting pages as they fill."""
         total, k = batch.count, 0
-        per_tile = np.ndim(batch.cost) > 0
+        # the tiles' sizes and costs as Python ints (numpy's scalars cost more than the layout)
+        tws, ths = batch.slot
+        tws = np.asarray(tws).astype(int).tolist() if np.ndim(tws) else [int(tws)] * total
+        ths = np.asarray(ths).astype(int).tolist() if np.ndim(ths) else [int(ths)] * total
+        costs = np.asarray(batch.cost).astype(int).tolist() if np.ndim(batch.cost) else [int(batch.cost)] * total
         while k < total:
             k0, xs, ys = k, [], []
             while k < total:  # lay tiles on shelves until the page is full
-                tw, th = batch.size(k)
-                cost = int(batch.cost[k]) if per_tile else int(batch.cost)
+                tw, th, cost = tws[k], ths[k], costs[k]
                 if self._x + tw > self.shelf_px:
                     self._x, self._y, self._shelf_h = 0, self._y + self._shelf_h, 0
                 if self._y + th > self.atlas_px or (self.budget is not None and self._used + cost > self.budget):
