@@ -234,9 +234,14 @@ class Renderer:
         boxes = np.concatenate([lo, hi], axis=1)
 
         jobs = []  # per group of markers: box, members
+        bl = boxes.tolist()  # (each group's extent on Python ints: four numpy reductions a group were most of it)
         for members in geometry.merge_boxes(boxes):
-            box = (int(boxes[members, 0].min()), int(boxes[members, 1].min()),
-                   int(boxes[members, 2].max()), int(boxes[members, 3].max()))
+            ml = members.tolist()
+            if len(ml) == 1:
+                box = tuple(bl[ml[0]])
+            else:
+                box = (min(bl[i][0] for i in ml), min(bl[i][1] for i in ml), max(bl[i][2] for i in ml),
+                       max(bl[i][3] for i in ml))
             if box[2] < 0 or box[3] < 0 or box[0] > W - 1 or box[1] > H - 1:
                 continue
             jobs.append((box, members))
@@ -369,37 +374,38 @@ class Renderer:
         tw = np.array([t[0][2] - t[0][0] + 1 for t in mine])
         th = np.array([t[0][3] - t[0][1] + 1 for t in mine])
         need = np.array([4 * n * len(t[1]) for t in mine])  # texels: four an instant a marker
-        for t, w, h, q in zip(mine, tw, th, need):
-            if w > W or h > W:
-                raise RenderError(f"a marker spans {w}x{h} px, more than the {W} px atlas holds")
-            if q > budget:
-                raise RenderError(f"a group of {len(t[1])} markers at {n} instants needs {q} texels, more than "
-                                  f"the OpenGL driver's {budget}: lower render.time_samples")
-        c = np.stack([camera.fx_px * x0[..., 0] + camera.cx_px, camera.fy_px * x0[..., 1] + camera.cy_px], axis=-1)
-        M = A * np.array([1.0 / camera.fx_px, 1.0 / camera.fy_px])  # A diag(1/fx, 1/fy): pixels -> disc
-        inv_det = 1.0 / (M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0])
-        edge_sq = np.sum(M * M, axis=-2)  # (n, k, 2): |M e_x|^2, |M e_y|^2
+        if ((tw > W) | (th > W) | (need > budget)).any():
+            for t, w, h, q in zip(mine, tw, th, need):
+                if w > W or h > W:
+                    raise RenderError(f"a marker spans {w}x{h} px, more than the {W} px atlas holds")
+                if q > budget:
+                    raise RenderError(f"a group of {len(t[1])} markers at {n} instants needs {q} texels, more "
+                                      f"than the OpenGL driver's {budget}: lower render.time_samples")
+        # Per marker and instant, marker-major ((k, n) arrays, so that a page gathers whole rows
+        # and numpy's loops run over the instants, not over an axis of two), what its texels hold
+        # (``gl._STREAK_FRAG``), element by element as the matrix form computes it: the ellipse
+        # centre in pixels; M = A diag(1/fx, 1/fy), pixels -> disc; 1 / det M; |M e_x|^2 and
+        # |M e_y|^2, each the sum of its column's squares (row 0's first, as numpy sums an axis)
+        x0k, Ak = x0.transpose(1, 0, 2), A.transpose(1, 0, 2, 3)
+        sx, sy = 1.0 / camera.fx_px, 1.0 / camera.fy_px
+        c_k = np.stack([camera.fx_px * x0k[..., 0] + camera.cx_px, camera.fy_px * x0k[..., 1] + camera.cy_px])
+        m00, m01, m10, m11 = Ak[..., 0, 0] * sx, Ak[..., 0, 1] * sy, Ak[..., 1, 0] * sx, Ak[..., 1, 1] * sy
+        inv_det = 1.0 / (m00 * m11 - m01 * m10)
+        ex, ey = m00 * m00 + m10 * m10, m01 * m01 + m11 * m11
         # the semi-major axis in pixels, 1 / the smallest singular value of M
-        tr, det = np.sum(edge_sq, axis=-1), 1.0 / inv_det
-        semi = 1.0 / np.sqrt(np.maximum(0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det * det, 0.0))), 1e-300))
-
-        # Per marker, its instants' texels as far as they do not depend on the tile (marker-major,
-        # (k, n, 4, 4), so that a page gathers whole rows): the centre (the tile's first pixel is
-        # subtracted per page), M's rows, the weight and 1 / det M, the box (set per page) and
-        # |M e_x|^2, |M e_y|^2 and their inverses; and the pixel boxes, (k, n, 2) each
+        tr, det = ex + ey, 1.0 / inv_det
+        semi_k = 1.0 / np.sqrt(np.maximum(0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det * det, 0.0))), 1e-300))
+        # the texels as far as they do not depend on the tile, (k, n, 4, 4): the centre (the
+        # tile's first pixel is subtracted per page), M's rows, the weight and 1 / det M, the box
+        # (set per page), |M e_x|^2, |M e_y|^2 and their inverses
         base = np.empty((C.shape[1], n, 4, 4))
-        base[:, :, 0, :2] = c.transpose(1, 0, 2)
-        base[:, :, 0, 2:] = M[:, :, 0].transpose(1, 0, 2)  # m00, m01
-        base[:, :, 1, :2] = M[:, :, 1].transpose(1, 0, 2)  # m10, m11
+        for at, v in (((0, 0), c_k[0]), ((0, 1), c_k[1]), ((0, 2), m00), ((0, 3), m01), ((1, 0), m10),
+                      ((1, 1), m11), ((1, 3), inv_det), ((3, 0), ex), ((3, 1), ey), ((3, 2), 1.0 / ex),
+                      ((3, 3), 1.0 / ey)):
+            base[:, :, at[0], at[1]] = v
         base[:, :, 1, 2] = (bright / n)[:, None]
-        base[:, :, 1, 3] = inv_det.T
-        base[:, :, 3, :2] = edge_sq.transpose(1, 0, 2)  # |e1|^2, |e2|^2: a pixel's edges in disc units
-        base[:, :, 3, 2:] = 1.0 / base[:, :, 3, :2]
-        # the pixel boxes' and the centres' coordinates apart, (k, n) each: numpy's loops then run
-        # over the instants, not over an axis of two
-        lo_k, hi_k = lo.transpose(2, 1, 0).astype(float), hi.transpose(2, 1, 0).astype(float)  # (2, k, n)
-        c_k = np.ascontiguousarray(c.transpose(2, 1, 0))
-        semi_k = np.ascontiguousarray(semi.T)
+        # the pixel boxes by coordinate, (2, k, n)
+        lo_k, hi_k = lo.transpose(2, 1, 0).astype(float), hi.transpose(2, 1, 0).astype(float)
 
         def caps(ks, ax, ay):
             # one quad per (tile, member): the member's instants, four texels each
@@ -432,7 +438,7 @@ class Renderer:
             return quads[keep], tex.reshape(-1, 4)
 
         def read(atlas, ks, ax, ay):
-            for k, tx, ty in zip(ks, ax, ay):
+            for k, tx, ty in zip(ks.tolist(), ax.tolist(), ay.tolist()):
                 (u0, v0, u1, v1), _, _, canvas, (ru0, rv0) = mine[k]
                 _paste(canvas, atlas[ty:ty + v1 - v0 + 1, tx:tx + u1 - u0 + 1], u0 - ru0, v0 - rv0)
 
