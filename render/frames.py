@@ -138,7 +138,24 @@ def _poses_cam(scenario: Scenario, camera: int, t: np.ndarray):
     """Per tool, T_cam_tool at times t: rotations (..., 3, 3), translations (..., 3)."""
     T = scenario.rig.T_cam_cam1(camera)
     Rc, tc = T.R, T.t
-    return [(Rc @ R, p @ Rc.T + tc) for R, p in _tool_poses(scenario, t)]
+    poses = _tool_poses(scenario, t)
+    if len(poses) > 1 and np.size(t) <= _POSES_TIMES:  # all tools in two products (the same per matrix)
+        R = Rc @ np.stack([R for R, _ in poses])
+        p = np.stack([p for _, p in poses]) @ Rc.T + tc
+        return list(zip(R, p))
+    return [(Rc @ R, p @ Rc.T + tc) for R, p in poses]
+
+
+def _markers_cam(scenario: Scenario, poses: list) -> np.ndarray:
+    """Every tool's markers in the camera frame, (..., M, 3) over all tools in their order, from
+    ``_poses_cam``'s poses: ``apply`` for each tool, or one ``apply`` for all tools at once where
+    they hold as many markers each (the same einsum per marker, so the same bits; tested)."""
+    markers = [ti.tool.markers for ti in scenario.tools]
+    if len(markers) > 1 and len({len(m) for m in markers}) == 1 and np.ndim(poses[0][1]) == 2:
+        R, p = np.stack([R for R, _ in poses]), np.stack([p for _, p in poses])  # (T, n, 3, 3), (T, n, 3)
+        x = apply(R, p, np.stack(markers)[:, None])  # (T, n, M, 3)
+        return np.moveaxis(x, 0, 1).reshape(x.shape[1], -1, 3)
+    return np.concatenate([apply(R, p, m) for (R, p), m in zip(poses, markers)], axis=-2)
 
 
 def _strays_cam(scenario: Scenario, camera: int) -> np.ndarray:
@@ -243,8 +260,8 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
     cam = scenario.rig.cameras()[camera]
     t = _probe_times(scenario, camera, timing)
     # all tools' markers at once: (T, M, 2) or (3, T, M, 2), M over every tool
-    x_probe = [apply(R, p, ti.tool.markers) for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools)]
-    uv = cam.project(np.concatenate(x_probe, axis=-2))
+    x_probe = _markers_cam(scenario, _poses_cam(scenario, camera, t))
+    uv = cam.project(x_probe)
     step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)
     lead = tuple(range(step.ndim - 1))
     starts = np.cumsum([0] + [len(ti.tool.markers) for ti in scenario.tools[:-1]])
@@ -253,7 +270,7 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
         path = np.maximum.reduceat(step.sum(axis=-2).max(axis=lead[:-1]) if step.ndim > 2 else step.sum(axis=0), starts)
     longest = float(path[finite].max()) if finite.any() else 0.0
     if analytic:
-        x = np.concatenate([xk[..., :1, :, 2].reshape(-1) for xk in x_probe])  # at the first probe
+        x = x_probe[..., :1, :, 2]  # at the first probe
         r_mm = min(ti.tool.radius_mm for ti in scenario.tools)
         z = float(np.max(x)) if np.all(x > 0) else float("inf")
         radius_px = min(cam.fx_px, cam.fy_px) * r_mm / z if np.isfinite(z) else 0.5
@@ -277,11 +294,17 @@ def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, came
     rs = scenario.render
 
     centres, radius, bright, bodies, wear = [], [], [], [], []
-    for (R, p), ti in zip(_poses_cam(scenario, camera, t), scenario.tools):
-        centres.append(apply(R, p, ti.tool.markers))  # (n, M, 3), rolling (H, n, M, 3)
-        radius += [ti.tool.radius_mm] * len(ti.tool.markers)
-        bright += [1.0] * len(ti.tool.markers)
-        wear += [None if w is None else (w, R) for w in map(ti.tool.marker_wear, range(len(ti.tool.markers)))]
+    poses = _poses_cam(scenario, camera, t)
+    if scenario.tools:
+        centres.append(_markers_cam(scenario, poses))  # (n, M, 3), rolling (H, n, M, 3), M over every tool
+    for (R, p), ti in zip(poses, scenario.tools):
+        m = len(ti.tool.markers_mm)
+        radius += [ti.tool.radius_mm] * m
+        bright += [1.0] * m
+        if ti.tool.wear is not None:
+            wear += [None if w is None else (w, R) for w in map(ti.tool.marker_wear, range(m))]
+        else:
+            wear += [None] * m
         if ti.tool.body is not None:
             mesh = ti.tool.body.trimesh()
             bodies.append((apply(R, p, np.asarray(mesh.vertices)), np.asarray(mesh.faces)))
