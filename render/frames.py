@@ -342,27 +342,37 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
     TR, Tt = T.R, T.t
     at = _tool_poses(scenario, t)
     if not et.rolling and scenario.tools:  # every tool's markers projected and tested at once
-        x1 = [ti.tool.markers @ R[0].T + p[0] for ti, (R, p) in zip(scenario.tools, at)]
-        xc = [x @ TR.T + Tt for x in x1]
-        x_cam = np.concatenate(xc)
+        markers_mm = [ti.tool.markers for ti in scenario.tools]
+        if len(markers_mm) > 1 and len({len(m) for m in markers_mm}) == 1:  # one product for all tools
+            x1 = list(np.stack(markers_mm) @ np.swapaxes(np.stack([R[0] for R, _ in at]), -1, -2)
+                      + np.stack([p[0] for _, p in at])[:, None])
+        else:
+            x1 = [m @ R[0].T + p[0] for m, (R, p) in zip(markers_mm, at)]
+        x_cam = np.concatenate(x1) @ TR.T + Tt  # (the same products row by row as tool by tool; tested)
         uv_all = cam.project(x_cam)
         vis_all = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv_all), axis=1) & cam.in_image(np.nan_to_num(uv_all, nan=-1e9))
-        cut = np.cumsum([len(x) for x in x1])[:-1]
-        per_tool = zip(x1, xc, np.split(uv_all, cut), np.split(vis_all, cut))
+        cut = np.cumsum([len(x) for x in x1]).tolist()
+        rows = list(zip(np.concatenate(x1).tolist(), uv_all.tolist(), vis_all.tolist()))
+        per_tool = ((x1[j], x_cam[a - len(x1[j]):a], uv_all[a - len(x1[j]):a], vis_all[a - len(x1[j]):a],
+                     rows[a - len(x1[j]):a]) for j, a in enumerate(cut))
     for ti, (R, p) in zip(scenario.tools, at):
         R, p = R[0], p[0]
         if et.rolling:
             start = t_capture_s - 0.5 * et.exposure_s if t_exposure_start_s is None else t_exposure_start_s
             markers += _rolling_markers(scenario, camera, ti, start)
         else:
-            x_cam1, x_cam, uv, visible = next(per_tool)
+            x_cam1, x_cam, uv, visible, own = next(per_tool)
+            hidden = False
             if ti.tool.body is not None and visible.any():
                 visible = visible & ~_occluded(ti.tool.body.trimesh(), R, p, T, x_cam, ti.tool.radius_mm)
+                hidden = True
             if scenario.occluders and visible.any():
                 visible = visible & ~_hidden_by_occluders(scenario, T, t, x_cam, ti.tool.radius_mm)
+                hidden = True
+            if hidden:
+                own = list(zip(x_cam1.tolist(), uv.tolist(), visible.tolist()))
             name, radius = ti.tool.name, ti.tool.radius_mm
-            markers += [(name, k, *xk, radius, *uvk, int(vk), t_capture_s)
-                        for k, (xk, uvk, vk) in enumerate(zip(x_cam1.tolist(), uv.tolist(), visible.tolist()))]
+            markers += [(name, k, *xk, radius, *uvk, int(vk), t_capture_s) for k, (xk, uvk, vk) in enumerate(own)]
         poses.append((ti.tool.name, R, p))
     if poses:  # one conversion for all tools: scipy's per-call cost is most of a small one
         q = quat_wxyz(np.stack([R for _, R, _ in poses]))

@@ -438,9 +438,15 @@ class Renderer:
             return quads[keep], tex.reshape(-1, 4)
 
         def read(atlas, ks, ax, ay):
+            # each tile added to its canvas (``_paste``, its clipping worked on Python ints)
             for k, tx, ty in zip(ks.tolist(), ax.tolist(), ay.tolist()):
                 (u0, v0, u1, v1), _, _, canvas, (ru0, rv0) = mine[k]
-                _paste(canvas, atlas[ty:ty + v1 - v0 + 1, tx:tx + u1 - u0 + 1], u0 - ru0, v0 - rv0)
+                du, dv = u0 - ru0, v0 - rv0
+                ch, cw = canvas.shape
+                a0, b0 = max(0, -dv), max(0, -du)
+                a1, b1 = min(v1 - v0 + 1, ch - dv), min(u1 - u0 + 1, cw - du)
+                if a1 > a0 and b1 > b0:
+                    canvas[dv + a0:dv + a1, du + b0:du + b1] += atlas[ty + a0:ty + a1, tx + b0:tx + b1]
 
         # tiles on shelves of pages, left to right; a page also ends where its instants would
         # exceed what one draw may read

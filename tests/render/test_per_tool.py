@@ -51,3 +51,26 @@ def test_all_tools_at_once_are_each_tools_own(five_markers, shape):
         x0 = np.concatenate([apply(R, p, ti.tool.markers) for (R, p), ti in zip(own, sc.tools)], axis=-2)
         assert x.shape == x0.shape and x.tobytes() == x0.tobytes()
     _POSES_SEEN.clear()
+
+
+@pytest.mark.parametrize("five_markers", [False, True])
+def test_the_truths_rows_for_all_tools_at_once_are_each_tools_own(five_markers):
+    """``ground_truth``'s marker rows from one product for all tools are the rows tool by tool:
+    the marker in camera 1 (``markers @ R.T + p``), then in this camera, projected."""
+    from tracksynth.render.frames import ground_truth
+
+    sc = _scenario(five_markers)
+    for camera in (0, 1):
+        _POSES_SEEN.clear()
+        rows, _ = ground_truth(sc, camera, 0.0123)
+        cam, T = sc.rig.cameras()[camera], sc.rig.T_cam_cam1(camera)
+        want = []
+        for ti, (R, p) in zip(sc.tools, poses_of([ti.motion for ti in sc.tools], np.array([0.0123]))):
+            x1 = ti.tool.markers @ R[0].T + p[0]
+            xc = x1 @ T.R.T + T.t
+            uv = cam.project(xc)
+            vis = (xc[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+            want += [(ti.tool.name, k, *x1[k].tolist(), ti.tool.radius_mm, *uv[k].tolist(), int(vis[k]), 0.0123)
+                     for k in range(len(x1))]
+        assert rows == want
+    _POSES_SEEN.clear()
