@@ -101,10 +101,12 @@ def main(argv=None):
         xs = np.array(counts, float)
         ys = np.array([med[("default" if k == 1 else f"{k} tools") + tag] for k in counts])
         slope = float(np.polyfit(xs, ys, 1)[0])
+        cpu_slope = float(np.polyfit(xs, [med_cpu[("default" if k == 1 else f"{k} tools") + tag] for k in counts], 1)[0])
         label = "analytic" if not tag else "supersampled"
         kept = f", frames kept {med['default (kept)'] / png:.2f}x" if not tag else ""
         print(f"{label}: default {med['default' + tag] / png:.2f}x PNG (goal <= 1.2){kept}, empty "
-              f"{med['empty' + tag] / png:.2f}x PNG (<= 1.2), each extra tool +{slope:.2f} ms a pair (<= 1)")
+              f"{med['empty' + tag] / png:.2f}x PNG (<= 1.2), each extra tool +{slope:.2f} ms a pair (<= 1; "
+              f"this thread's CPU +{cpu_slope:.2f} ms)")
 
 
 if __name__ == "__main__":
