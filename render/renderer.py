@@ -69,6 +69,15 @@ GL_MIN_PASSES = 8
 #: 6 px, 3.3e-4 at 18-20 px; tests/render/test_coverage.py), and stays under the 0.2 % budget up
 #: to R = 31 px
 SHADER_ERROR_PER_RADIUS = 2.0 ** -14
+#: atlas columns and rows of a group of fragments llvmpipe shades together (two 2 x 2 quads side
+#: by side: its 8 lanes of 32-bit floats on AVX), on the atlas's pixel grid (GL's rows are the
+#: atlas's flipped, and the atlas's height is even). A streak quad's outer ring of pixels (the
+#: pixel bounds' one-pixel margin) lies beyond every instant's reach and is discarded, so the
+#: quad is laid with its first column on a group's first column and its first row on the second
+#: row of a pair: its live pixels then meet fewer groups (a group all of whose fragments are
+#: discarded is skipped). Where each quad lies on the page changes no pixel of it; measured on the
+#: 16-tool page, llvmpipe's CPU fell 0.43 -> 0.36 ms a tool a pair
+STREAK_GROUP_PX = (4, 2)
 
 
 class RenderError(TracksynthError):
@@ -374,9 +383,13 @@ class Renderer:
         tw = np.array([t[0][2] - t[0][0] + 1 for t in mine])
         th = np.array([t[0][3] - t[0][1] + 1 for t in mine])
         need = np.array([4 * n * len(t[1]) for t in mine])  # texels: four an instant a marker
-        if ((tw > W) | (th > W) | (need > budget)).any():
-            for t, w, h, q in zip(mine, tw, th, need):
-                if w > W or h > W:
+        # each tile in a slot of whole fragment groups, drawn a row below the slot's top (see
+        # STREAK_GROUP_PX): slots of such sizes on shelves keep every tile on the groups' grid
+        gx, gy = STREAK_GROUP_PX
+        sw, sh = -(-tw // gx) * gx, -(-(th + 1) // gy) * gy
+        if ((sw > W) | (sh > W) | (need > budget)).any():
+            for t, w, h, q, a, b in zip(mine, tw, th, need, sw, sh):
+                if a > W or b > W:
                     raise RenderError(f"a marker spans {w}x{h} px, more than the {W} px atlas holds")
                 if q > budget:
                     raise RenderError(f"a group of {len(t[1])} markers at {n} instants needs {q} texels, more "
@@ -413,7 +426,7 @@ class Renderer:
             kk = np.concatenate([t[1] for t in page])
             count = np.array([len(t[1]) for t in page])
             box = np.repeat(np.array([t[0] for t in page], float), count, axis=0)  # (P, 4): u0, v0, u1, v1
-            at = np.repeat(np.stack([ax, ay], axis=1).astype(float), count, axis=0)
+            at = np.repeat(np.stack([ax, ay + 1], axis=1).astype(float), count, axis=0)  # (STREAK_GROUP_PX)
             tex = base[kk]
             xy, qlo, qhi = [], [], []
             for d in (0, 1):
@@ -446,13 +459,13 @@ class Renderer:
                 a0, b0 = max(0, -dv), max(0, -du)
                 a1, b1 = min(v1 - v0 + 1, ch - dv), min(u1 - u0 + 1, cw - du)
                 if a1 > a0 and b1 > b0:
-                    canvas[dv + a0:dv + a1, du + b0:du + b1] += atlas[ty + a0:ty + a1, tx + b0:tx + b1]
+                    canvas[dv + a0:dv + a1, du + b0:du + b1] += atlas[ty + 1 + a0:ty + 1 + a1, tx + b0:tx + b1]
 
         # tiles on shelves of pages, left to right; a page also ends where its instants would
         # exceed what one draw may read
         pages = PageBuilder(StreakPage(lambda quads, texels, rect: ctx.draw_streaks(self._projection, quads, texels,
                                                                                      rect)), W, W, budget)
-        pages.add(Batch(len(mine), (tw, th), caps, read, cost=need))
+        pages.add(Batch(len(mine), (sw, sh), caps, read, cost=need))
         pages.flush()
         return rest
 
