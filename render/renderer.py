@@ -262,8 +262,8 @@ class Renderer:
         for k, (_, members) in enumerate(regions):
             for g in members:
                 target[g] = k
-        tiles = [(box, members, _body_triangles(camera, bodies, box), canvases[target[g]], regions[target[g]][0][:2])
-                 for g, (box, members) in enumerate(jobs)]
+        tiles = [(box, members, _body_triangles(camera, bodies, box) if bodies.items else None, canvases[target[g]],
+                  regions[target[g]][0][:2]) for g, (box, members) in enumerate(jobs)]
         if analytic:
             self._analytic_tiles(camera, tiles, C[:, idx], r[idx], bright[idx], bodies, supersampling, n_rim,
                                  ellipses=ellipses + (uv,), profile_exponent=profile_exponent)
