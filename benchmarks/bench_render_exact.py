@@ -13,7 +13,9 @@ memory then cannot be reused, and the system's page faults on fresh memory are i
 Configurations are interleaved round by round, the median of the rounds is printed, and the load
 average (``os.getloadavg``) with it: the machine is shared, so only the ratios in one run mean
 anything; beside the wall time it prints this thread's CPU time (``time.thread_time``: what
-waiting for a core does not inflate; llvmpipe's own threads are not in it). Goals (issue 19): default at most 1.2x PNG, empty at most 1.2x PNG, each extra tool at
+waiting for a core does not inflate; llvmpipe's own threads are not in it), and in the per-tool
+line also the slope of the process's CPU time (``time.process_time``: llvmpipe's threads
+shading the streaks included). Goals (issue 19): default at most 1.2x PNG, empty at most 1.2x PNG, each extra tool at
 most +1 ms a pair (least-squares slope over 1-16 tools).
 
     .venv/bin/python benchmarks/bench_render_exact.py [--frames 10] [--rounds 5]
@@ -61,26 +63,29 @@ def main(argv=None):
         next(ts.render_frames(sc, [0], renderer=r))
     times = {name: [] for name in list(scs) + ["PNG"]}
     cpu = {name: [] for name in list(scs) + ["PNG"]}
+    proc = {name: [] for name in scs}
     loads = []
     for _ in range(a.rounds):
         pngs, png_cpu = [], []
         for name, sc in scs.items():
             kept = []
-            t0, c0 = time.perf_counter(), time.thread_time()
+            t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
             for f in ts.render_frames(sc, range(a.frames), renderer=r):
                 if name == "default (kept)":
                     kept.append(f)
                 if name == "default":
-                    t1, c1 = time.perf_counter(), time.thread_time()
+                    t1, c1, p1 = time.perf_counter(), time.thread_time(), time.process_time()
                     for image in f.images:
                         cv2.imencode(".png", image)
-                    t2, c2 = time.perf_counter(), time.thread_time()
+                    t2, c2, p2 = time.perf_counter(), time.thread_time(), time.process_time()
                     pngs.append(t2 - t1)
                     png_cpu.append(c2 - c1)
                     t0 += t2 - t1  # the encodes are not rendering time
                     c0 += c2 - c1
+                    p0 += p2 - p1
             times[name].append((time.perf_counter() - t0) / a.frames)
             cpu[name].append((time.thread_time() - c0) / a.frames)
+            proc[name].append((time.process_time() - p0) / a.frames)
             del kept
         times["PNG"].append(statistics.mean(pngs))
         cpu["PNG"].append(statistics.mean(png_cpu))
@@ -101,12 +106,14 @@ def main(argv=None):
         xs = np.array(counts, float)
         ys = np.array([med[("default" if k == 1 else f"{k} tools") + tag] for k in counts])
         slope = float(np.polyfit(xs, ys, 1)[0])
-        cpu_slope = float(np.polyfit(xs, [med_cpu[("default" if k == 1 else f"{k} tools") + tag] for k in counts], 1)[0])
+        names = [("default" if k == 1 else f"{k} tools") + tag for k in counts]
+        cpu_slope = float(np.polyfit(xs, [med_cpu[k] for k in names], 1)[0])
+        proc_slope = float(np.polyfit(xs, [statistics.median(proc[k]) * 1e3 for k in names], 1)[0])
         label = "analytic" if not tag else "supersampled"
         kept = f", frames kept {med['default (kept)'] / png:.2f}x" if not tag else ""
         print(f"{label}: default {med['default' + tag] / png:.2f}x PNG (goal <= 1.2){kept}, empty "
               f"{med['empty' + tag] / png:.2f}x PNG (<= 1.2), each extra tool +{slope:.2f} ms a pair (<= 1; "
-              f"this thread's CPU +{cpu_slope:.2f} ms)")
+              f"this thread's CPU +{cpu_slope:.2f} ms, all threads' +{proc_slope:.2f} ms)")
 
 
 if __name__ == "__main__":
