@@ -348,13 +348,15 @@ def ground_truth(scenario: Scenario, camera: int, t_capture_s: float, t_exposure
                       + np.stack([p[0] for _, p in at])[:, None])
         else:
             x1 = [m @ R[0].T + p[0] for m, (R, p) in zip(markers_mm, at)]
-        x_cam = np.concatenate(x1) @ TR.T + Tt  # (the same products row by row as tool by tool; tested)
-        uv_all = cam.project(x_cam)
-        vis_all = (x_cam[:, 2] > 0) & np.all(np.isfinite(uv_all), axis=1) & cam.in_image(np.nan_to_num(uv_all, nan=-1e9))
-        cut = np.cumsum([len(x) for x in x1]).tolist()
+        xc_all = np.concatenate(x1) @ TR.T + Tt  # (the same products row by row as tool by tool; tested)
+        uv_all = cam.project(xc_all)
+        vis_all = (xc_all[:, 2] > 0) & np.all(np.isfinite(uv_all), axis=1) & cam.in_image(np.nan_to_num(uv_all, nan=-1e9))
         rows = list(zip(np.concatenate(x1).tolist(), uv_all.tolist(), vis_all.tolist()))
-        per_tool = ((x1[j], x_cam[a - len(x1[j]):a], uv_all[a - len(x1[j]):a], vis_all[a - len(x1[j]):a],
-                     rows[a - len(x1[j]):a]) for j, a in enumerate(cut))
+        per_tool, b = [], 0
+        for x in x1:
+            a, b = b, b + len(x)
+            per_tool.append((x, xc_all[a:b], uv_all[a:b], vis_all[a:b], rows[a:b]))
+        per_tool = iter(per_tool)
     for ti, (R, p) in zip(scenario.tools, at):
         R, p = R[0], p[0]
         if et.rolling:

@@ -54,12 +54,19 @@ def test_all_tools_at_once_are_each_tools_own(five_markers, shape):
 
 
 @pytest.mark.parametrize("five_markers", [False, True])
-def test_the_truths_rows_for_all_tools_at_once_are_each_tools_own(five_markers):
+@pytest.mark.parametrize("bodies", [False, True])
+def test_the_truths_rows_for_all_tools_at_once_are_each_tools_own(five_markers, bodies):
     """``ground_truth``'s marker rows from one product for all tools are the rows tool by tool:
-    the marker in camera 1 (``markers @ R.T + p``), then in this camera, projected."""
-    from tracksynth.render.frames import ground_truth
+    the marker in camera 1 (``markers @ R.T + p``), then in this camera, projected, and hidden
+    where its own tool's body is in front of it (``_occluded``), with bodies on two tools."""
+    from tracksynth.render.frames import _occluded, ground_truth
+    from tracksynth.scene import ToolBody
 
     sc = _scenario(five_markers)
+    if bodies:  # a plate over two of the markers of tools 0 and 3
+        plate = ToolBody("box", (40.0, 120.0, 4.0), Pose(t_mm=(25.0, 0.0, 20.0)))
+        sc = sc.replace(tools=tuple(replace(ti, tool=replace(ti.tool, body=plate)) if j in (0, 3) else ti
+                                    for j, ti in enumerate(sc.tools)))
     for camera in (0, 1):
         _POSES_SEEN.clear()
         rows, _ = ground_truth(sc, camera, 0.0123)
@@ -70,6 +77,8 @@ def test_the_truths_rows_for_all_tools_at_once_are_each_tools_own(five_markers):
             xc = x1 @ T.R.T + T.t
             uv = cam.project(xc)
             vis = (xc[:, 2] > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+            if ti.tool.body is not None and vis.any():
+                vis = vis & ~_occluded(ti.tool.body.trimesh(), R[0], p[0], T, xc, ti.tool.radius_mm)
             want += [(ti.tool.name, k, *x1[k].tolist(), ti.tool.radius_mm, *uv[k].tolist(), int(vis[k]), 0.0123)
                      for k in range(len(x1))]
         assert rows == want
