@@ -188,10 +188,11 @@ class Sensor:
                rng: np.random.Generator | None) -> np.ndarray:
         """``digitise(electrons(coverage, exposure_s), rng)``, the whole sensor chain.
 
-        A :class:`SparseImage` is worked on region by region where that gives the same image to
-        the bit (no background flux, regions padded and column-aligned for the blur, the lit
-        part small); the dark rest of the frame is then only the sparse background draw
-        ``digitise`` makes anyway. Otherwise the image is made dense first.
+        A :class:`SparseImage` is worked on its regions alone where that gives the same image
+        to the bit (no background flux, regions padded and column-aligned for the blur, the lit
+        part small), all regions' pixels as one array (the PSF's blur region by region); the dark
+        rest of the frame is then only the sparse background draw ``digitise`` makes anyway.
+        Otherwise the image is made dense first.
         """
         if isinstance(coverage, np.ndarray):
             return self.digitise(self.electrons(coverage, exposure_s), rng)
