@@ -71,6 +71,15 @@ GL_MIN_PASSES = 8
 #: 6 px, 3.3e-4 at 18-20 px; tests/render/test_coverage.py), and stays under the 0.2 % budget up
 #: to R = 31 px
 SHADER_ERROR_PER_RADIUS = 2.0 ** -14
+#: atlas columns and rows of a group of fragments llvmpipe shades together (two 2 x 2 quads side
+#: by side: its 8 lanes of 32-bit floats on AVX), on the atlas's pixel grid (GL's rows are the
+#: atlas's flipped, and the atlas's height is even). A streak quad's outer ring of pixels (the
+#: pixel bounds' one-pixel margin) lies beyond every instant's reach and is discarded, so the
+#: quad is laid with its first column on a group's first column and its first row on the second
+#: row of a pair: its live pixels then meet fewer groups (a group all of whose fragments are
+#: discarded is skipped). Where each quad lies on the page changes no pixel of it; measured on the
+#: 16-tool page, llvmpipe's CPU fell 0.43 -> 0.36 ms a tool a pair
+STREAK_GROUP_PX = (4, 2)
 
 
 class RenderError(TracksynthError):
@@ -238,9 +247,14 @@ class Renderer:
         boxes = np.concatenate([lo, hi], axis=1)
 
         jobs = []  # per group of markers: box, members
+        bl = boxes.tolist()  # (each group's extent on Python ints: four numpy reductions a group were most of it)
         for members in geometry.merge_boxes(boxes):
-            box = (int(boxes[members, 0].min()), int(boxes[members, 1].min()),
-                   int(boxes[members, 2].max()), int(boxes[members, 3].max()))
+            ml = members.tolist()
+            if len(ml) == 1:
+                box = tuple(bl[ml[0]])
+            else:
+                box = (min(bl[i][0] for i in ml), min(bl[i][1] for i in ml), max(bl[i][2] for i in ml),
+                       max(bl[i][3] for i in ml))
             if box[2] < 0 or box[3] < 0 or box[0] > W - 1 or box[1] > H - 1:
                 continue
             jobs.append((box, members))
@@ -252,8 +266,8 @@ class Renderer:
         for k, (_, members) in enumerate(regions):
             for g in members:
                 target[g] = k
-        tiles = [(box, members, _body_triangles(camera, bodies, box), canvases[target[g]], regions[target[g]][0][:2])
-                 for g, (box, members) in enumerate(jobs)]
+        tiles = [(box, members, _body_triangles(camera, bodies, box) if bodies.items else None, canvases[target[g]],
+                  regions[target[g]][0][:2]) for g, (box, members) in enumerate(jobs)]
         if analytic:
             self._analytic_tiles(camera, tiles, C[:, idx], r[idx], bright[idx], bodies, supersampling, n_rim,
                                  ellipses=ellipses + (uv,), profile_exponent=profile_exponent)
@@ -391,65 +405,89 @@ class Renderer:
         tw = np.array([t[0][2] - t[0][0] + 1 for t in mine])
         th = np.array([t[0][3] - t[0][1] + 1 for t in mine])
         need = np.array([4 * n * len(t[1]) for t in mine])  # texels: four an instant a marker
-        for t, w, h, q in zip(mine, tw, th, need):
-            if w > W or h > W:
-                raise RenderError(f"a marker spans {w}x{h} px, more than the {W} px atlas holds")
-            if q > budget:
-                raise RenderError(f"a group of {len(t[1])} markers at {n} instants needs {q} texels, more than "
-                                  f"the OpenGL driver's {budget}: lower render.time_samples")
-        c = np.stack([camera.fx_px * x0[..., 0] + camera.cx_px, camera.fy_px * x0[..., 1] + camera.cy_px], axis=-1)
-        M = A * np.array([1.0 / camera.fx_px, 1.0 / camera.fy_px])  # A diag(1/fx, 1/fy): pixels -> disc
-        inv_det = 1.0 / (M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0])
-        edge_sq = np.sum(M * M, axis=-2)  # (n, k, 2): |M e_x|^2, |M e_y|^2
+        # each tile in a slot of whole fragment groups, drawn a row below the slot's top (see
+        # STREAK_GROUP_PX): slots of such sizes on shelves keep every tile on the groups' grid
+        gx, gy = STREAK_GROUP_PX
+        sw, sh = -(-tw // gx) * gx, -(-(th + 1) // gy) * gy
+        if ((sw > W) | (sh > W) | (need > budget)).any():
+            for t, w, h, q, a, b in zip(mine, tw, th, need, sw, sh):
+                if a > W or b > W:
+                    raise RenderError(f"a marker spans {w}x{h} px, more than the {W} px atlas holds")
+                if q > budget:
+                    raise RenderError(f"a group of {len(t[1])} markers at {n} instants needs {q} texels, more "
+                                      f"than the OpenGL driver's {budget}: lower render.time_samples")
+        # Per marker and instant, marker-major ((k, n) arrays, so that a page gathers whole rows
+        # and numpy's loops run over the instants, not over an axis of two), what its texels hold
+        # (``gl._STREAK_FRAG``), element by element as the matrix form computes it: the ellipse
+        # centre in pixels; M = A diag(1/fx, 1/fy), pixels -> disc; 1 / det M; |M e_x|^2 and
+        # |M e_y|^2, each the sum of its column's squares (row 0's first, as numpy sums an axis)
+        x0k, Ak = x0.transpose(1, 0, 2), A.transpose(1, 0, 2, 3)
+        sx, sy = 1.0 / camera.fx_px, 1.0 / camera.fy_px
+        c_k = np.stack([camera.fx_px * x0k[..., 0] + camera.cx_px, camera.fy_px * x0k[..., 1] + camera.cy_px])
+        m00, m01, m10, m11 = Ak[..., 0, 0] * sx, Ak[..., 0, 1] * sy, Ak[..., 1, 0] * sx, Ak[..., 1, 1] * sy
+        inv_det = 1.0 / (m00 * m11 - m01 * m10)
+        ex, ey = m00 * m00 + m10 * m10, m01 * m01 + m11 * m11
         # the semi-major axis in pixels, 1 / the smallest singular value of M
-        tr, det = np.sum(edge_sq, axis=-1), 1.0 / inv_det
-        semi = 1.0 / np.sqrt(np.maximum(0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det * det, 0.0))), 1e-300))
+        tr, det = ex + ey, 1.0 / inv_det
+        semi_k = 1.0 / np.sqrt(np.maximum(0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det * det, 0.0))), 1e-300))
+        # the texels as far as they do not depend on the tile, (k, n, 4, 4): the centre (the
+        # tile's first pixel is subtracted per page), M's rows, the weight and 1 / det M, the box
+        # (set per page), |M e_x|^2, |M e_y|^2 and their inverses
+        base = np.empty((C.shape[1], n, 4, 4))
+        for at, v in (((0, 0), c_k[0]), ((0, 1), c_k[1]), ((0, 2), m00), ((0, 3), m01), ((1, 0), m10),
+                      ((1, 1), m11), ((1, 3), inv_det), ((3, 0), ex), ((3, 1), ey), ((3, 2), 1.0 / ex),
+                      ((3, 3), 1.0 / ey)):
+            base[:, :, at[0], at[1]] = v
+        base[:, :, 1, 2] = (bright / n)[:, None]
+        # the pixel boxes by coordinate, (2, k, n)
+        lo_k, hi_k = lo.transpose(2, 1, 0).astype(float), hi.transpose(2, 1, 0).astype(float)
 
         def caps(ks, ax, ay):
             # one quad per (tile, member): the member's instants, four texels each
             page = [mine[k] for k in ks]
             kk = np.concatenate([t[1] for t in page])
             count = np.array([len(t[1]) for t in page])
-            corner = np.repeat(np.array([t[0][:2] for t in page], float), count, axis=0)  # (P, 2): u0, v0
-            far = np.repeat(np.array([t[0][2:] for t in page], float), count, axis=0)
-            at = np.repeat(np.stack([ax, ay], axis=1).astype(float), count, axis=0)
-            qlo = np.maximum(lo[:, kk], corner)  # (n, P, 2)
-            qhi = np.minimum(hi[:, kk], far)
-            live = np.all(qhi >= qlo, axis=-1)  # (n, P)
-            tex = np.empty((len(kk), n, 4, 4))
-            tex[:, :, 0, :2] = (c[:, kk] - corner).transpose(1, 0, 2)  # the centre from the tile's first pixel
-            tex[:, :, 0, 2:] = M[:, kk, 0].transpose(1, 0, 2)  # m00, m01
-            tex[:, :, 1, :2] = M[:, kk, 1].transpose(1, 0, 2)  # m10, m11
-            tex[:, :, 1, 2] = (bright[kk] / n)[:, None]
-            tex[:, :, 1, 3] = inv_det[:, kk].T
-            box = np.concatenate([qlo - corner, qhi - corner], axis=-1).transpose(1, 0, 2)  # (P, n, 4) tile pixels
-            tex[:, :, 2] = np.where(live.T[..., None], box, [1.0, 1.0, 0.0, 0.0])  # an empty box: skipped
-            q = edge_sq[:, kk].transpose(1, 0, 2)  # |e1|^2, |e2|^2: a pixel's edges in disc units
-            tex[:, :, 3, :2] = q
-            tex[:, :, 3, 2:] = 1.0 / q
-            big = np.iinfo(np.int64).max
-            ulo = np.where(live[..., None], qlo, big).min(axis=0)  # (P, 2): the union of the live boxes
-            uhi = np.where(live[..., None], qhi, -big).max(axis=0)
-            keep = live.any(axis=0)
+            box = np.repeat(np.array([t[0] for t in page], float), count, axis=0)  # (P, 4): u0, v0, u1, v1
+            at = np.repeat(np.stack([ax, ay + 1], axis=1).astype(float), count, axis=0)  # (STREAK_GROUP_PX)
+            tex = base[kk]
+            xy, qlo, qhi = [], [], []
+            for d in (0, 1):
+                corner = box[:, d:d + 1]
+                xy.append(c_k[d][kk] - corner)  # the centre from the tile's first pixel
+                qlo.append(np.maximum(lo_k[d][kk], corner))  # (P, n)
+                qhi.append(np.minimum(hi_k[d][kk], box[:, 2 + d:3 + d]))
+                tex[:, :, 0, d] = xy[d]
+                tex[:, :, 2, d] = qlo[d] - corner  # the instant's box in tile pixels
+                tex[:, :, 2, 2 + d] = qhi[d] - corner
+            live = (qhi[0] >= qlo[0]) & (qhi[1] >= qlo[1])  # (P, n)
+            tex[~live, 2] = [1.0, 1.0, 0.0, 0.0]  # an empty box: skipped
+            keep = live.any(axis=1)
             quads = np.empty((len(kk), 13))
-            quads[:, :2] = at + ulo - corner  # the quad's atlas box (pixel edges)
-            quads[:, 2:4] = at + uhi - corner + 1
+            for d in (0, 1):  # the quad's atlas box (pixel edges): the union of the live boxes
+                quads[:, d] = at[:, d] + np.where(live, qlo[d], np.inf).min(axis=1) - box[:, d]
+                quads[:, 2 + d] = at[:, d] + np.where(live, qhi[d], -np.inf).max(axis=1) - box[:, d] + 1
             quads[:, 4:6] = at
             quads[:, 6] = 4 * n * np.arange(len(kk))
             quads[:, 7] = n
-            quads[:, 8:13] = _streak_reach(tex[:, :, 0, :2], semi[:, kk].T, live.T)
+            quads[:, 8:13] = _streak_reach(xy[0], xy[1], semi_k[kk], live)
             return quads[keep], tex.reshape(-1, 4)
 
         def read(atlas, ks, ax, ay):
-            for k, tx, ty in zip(ks, ax, ay):
+            # each tile added to its canvas (``_paste``, its clipping worked on Python ints)
+            for k, tx, ty in zip(ks.tolist(), ax.tolist(), ay.tolist()):
                 (u0, v0, u1, v1), _, _, canvas, (ru0, rv0) = mine[k]
-                _paste(canvas, atlas[ty:ty + v1 - v0 + 1, tx:tx + u1 - u0 + 1], u0 - ru0, v0 - rv0)
+                du, dv = u0 - ru0, v0 - rv0
+                ch, cw = canvas.shape
+                a0, b0 = max(0, -dv), max(0, -du)
+                a1, b1 = min(v1 - v0 + 1, ch - dv), min(u1 - u0 + 1, cw - du)
+                if a1 > a0 and b1 > b0:
+                    canvas[dv + a0:dv + a1, du + b0:du + b1] += atlas[ty + 1 + a0:ty + 1 + a1, tx + b0:tx + b1]
 
         # tiles on shelves of pages, left to right; a page also ends where its instants would
         # exceed what one draw may read
         pages = PageBuilder(StreakPage(lambda quads, texels, rect: ctx.draw_streaks(self._projection, quads, texels,
                                                                                      rect)), W, W, budget)
-        pages.add(Batch(len(mine), (tw, th), caps, read, cost=need))
+        pages.add(Batch(len(mine), (sw, sh), caps, read, cost=need))
         pages.flush()
         return rest
 
@@ -687,23 +725,27 @@ def _strip_batch(image: np.ndarray, job: tuple, faces: np.ndarray, offsets: np.n
     return Batch(h * n, (tw, th), caps, read, bodies if body_tris is not None else None)
 
 
-def _streak_reach(centres: np.ndarray, semi: np.ndarray, live: np.ndarray) -> np.ndarray:
-    """(P, 5): per marker, the first and last live centre (P, n, 2, tile pixels) and a reach: a
-    pixel meets the silhouette at instant i only if its centre lies within semi_i + sqrt(2) / 2
-    of centre i, which is within dist(centre i, the segment) of the segment, so beyond the
-    largest sum (plus 1e-3 px for the shader's float32) it meets none."""
-    n = centres.shape[1]
-    idx = np.arange(n)
-    i0 = np.where(live, idx, n).min(axis=1).clip(max=n - 1)
-    i1 = np.where(live, idx, -1).max(axis=1).clip(min=0)
-    rows = np.arange(len(centres))
-    a, b = centres[rows, i0], centres[rows, i1]
-    ab = b - a
-    s = np.clip(np.sum((centres - a[:, None]) * ab[:, None], axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300)[:, None],
-                0.0, 1.0)
-    off = np.linalg.norm(centres - a[:, None] - s[..., None] * ab[:, None], axis=-1)
+def _streak_reach(x: np.ndarray, y: np.ndarray, semi: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """(P, 5): per marker, the first and last live centre (its coordinates x, y: (P, n), tile
+    pixels) and a reach: a pixel meets the silhouette at instant i only if its centre lies
+    within semi_i + sqrt(2) / 2 of centre i, which is within dist(centre i, the segment) of the
+    segment, so beyond the largest sum (plus 1e-3 px for the shader's float32) it meets none.
+
+    Worked on the two coordinates apart (a sum over an axis of two is the sum of the two, in
+    the same order: the same bits as the vector form, at a fraction of numpy's calls)."""
+    P, n = x.shape
+    any_live = live.any(axis=1)
+    i0 = np.where(any_live, live.argmax(axis=1), n - 1)  # the first live instant (the last if none)
+    i1 = np.where(any_live, n - 1 - live[:, ::-1].argmax(axis=1), 0)  # the last (the first if none)
+    rows = np.arange(P)
+    ax, ay, bx, by = x[rows, i0], y[rows, i0], x[rows, i1], y[rows, i1]
+    abx, aby = bx - ax, by - ay
+    dx, dy = x - ax[:, None], y - ay[:, None]
+    s = np.clip((dx * abx[:, None] + dy * aby[:, None]) / np.maximum(abx * abx + aby * aby, 1e-300)[:, None], 0.0, 1.0)
+    ex, ey = dx - s * abx[:, None], dy - s * aby[:, None]
+    off = np.sqrt(ex * ex + ey * ey)
     reach = np.where(live, semi + math.sqrt(0.5) + off, 0.0).max(axis=1) + 1e-3
-    return np.concatenate([a, b, reach[:, None]], axis=1)
+    return np.stack([ax, ay, bx, by, reach], axis=1)
 
 
 def _exact_images(camera: Camera, C: np.ndarray, r: np.ndarray, bright: np.ndarray, groups: list,
