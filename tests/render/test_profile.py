@@ -19,6 +19,7 @@ spheres 3-40 px across, static and moving, undistorted and strongly distorted.
 """
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -236,19 +237,29 @@ def test_the_edge_terms_give_a_squares_integral_and_first_moment():
             c = np.array([(x0, y0), (x0 + h, y0), (x0 + h, y0 + h), (x0, y0 + h)])  # counter-clockwise
             m0, m1 = profile._edge_profile(c, np.roll(c, -1, axis=0), m)
 
+            errs = []  # quad's own error estimates: the reference's error, checked below
+
             def part(fx):
                 def inner(x):
                     r = math.sqrt(max(1.0 - x * x, 0.0))
                     lo, hi = max(y0, -r), min(y0 + h, r)
                     if hi <= lo:
                         return 0.0
-                    return integrate.quad(lambda y: fx(x, y) * max(1.0 - x * x - y * y, 0.0) ** m, lo, hi,
-                                          epsabs=1e-13, epsrel=1e-11, limit=200)[0]
-                return integrate.quad(inner, max(x0, -1.0), min(x0 + h, 1.0), epsabs=1e-13, epsrel=1e-11,
-                                      limit=200)[0]
+                    v, e = integrate.quad(lambda y: fx(x, y) * max(1.0 - x * x - y * y, 0.0) ** m, lo, hi,
+                                          epsabs=1e-13, epsrel=1e-11, limit=200)
+                    errs.append(e)
+                    return v
+                v, e = integrate.quad(inner, max(x0, -1.0), min(x0 + h, 1.0), epsabs=1e-13, epsrel=1e-11, limit=200)
+                errs.append(e)
+                return v
 
-            ref = [part(lambda x, y: 1.0), part(lambda x, y: x), part(lambda x, y: y)]
+            with warnings.catch_warnings():
+                # quad warns where (1 - rho^2)^m's rim singularity keeps it from 1e-13; what it
+                # reached is asserted instead, well inside the tolerance
+                warnings.simplefilter("ignore", integrate.IntegrationWarning)
+                ref = [part(lambda x, y: 1.0), part(lambda x, y: x), part(lambda x, y: y)]
             tol = 4 * profile.QUADRATURE_ERROR * h * h
+            assert max(errs) < tol / 100, f"the reference's own error {max(errs):.1e}, m = {m}, square {x0, y0, h}"
             got = [m0.sum(), m1[:, 0].sum(), m1[:, 1].sum()]
             np.testing.assert_allclose(got, ref, rtol=0, atol=tol, err_msg=f"m = {m}, square {x0, y0, h}")
 
