@@ -22,7 +22,7 @@ from tracksynth.scene.motion import poses_of
 from tracksynth.scene.pose import apply, quat_wxyz
 from tracksynth.scene.exposure import rolling_capture_times
 
-from .renderer import Bodies, Renderer, Spheres, instants
+from .renderer import ZNEAR_MM, Bodies, Renderer, Spheres, instants
 
 #: instants per exposure used to measure how far markers move in pixels (for the automatic
 #: choice of time samples); the path is piecewise linear between them.
@@ -174,21 +174,69 @@ TIME_BUDGET = 1e-3
 COVERAGE_SLOPE_VARIATION = 4.0 * math.sqrt(2.0)
 
 
-def analytic_instants(path_px: float, radius_px: float, budget: float = TIME_BUDGET, cap: int = 1024) -> int:
+def analytic_instants(path_px: float, radius_px: float, budget: float = TIME_BUDGET, cap: int = 1024,
+                      slope_variation: float = COVERAGE_SLOPE_VARIATION, peak_path_px: float | None = None) -> int:
     """Midpoint-rule instants that keep the time quadrature of exact per-instant coverage within
     ``budget`` of the blurred image's peak.
 
     A pixel's coverage c(x) along the path is continuous with a derivative of bounded variation
-    V (``COVERAGE_SLOPE_VARIATION``); the midpoint rule on a step of s px errs by at most
-    s^2 V / 8 per unit of travel, so the exposure mean errs by at most s^2 V / (8 L) = L V /
-    (8 n^2) for a path of L px in n steps. The peak of the blurred image is at least about
-    min(1, 2 R / L) for a silhouette of radius R px; n is the smallest count with
-    L V / (8 n^2) <= budget x that peak. A static marker (L = 0) is exact at one instant."""
+    V (``slope_variation``: ``COVERAGE_SLOPE_VARIATION`` for bare silhouettes, more where a body
+    can cross one, ``occluding_slope_factor``); the midpoint rule on a step of s px errs by at
+    most s^2 V / 8 per unit of travel, so the exposure mean errs by at most s^2 V / (8 L) = L V /
+    (8 n^2) for a path of L px (the fastest moving thing's) in n steps. The peak of the blurred
+    image is at least about min(1, 2 R / L') for a silhouette of radius R px moving L' px
+    (``peak_path_px``, the markers' own path; ``path_px`` by default); n is the smallest count
+    with L V / (8 n^2) <= budget x that peak. A static scene (L = 0) is exact at one instant."""
     if not path_px > 0.0:
         return 1
-    peak = min(1.0, 2.0 * max(radius_px, 0.5) / path_px)
-    n = math.ceil(math.sqrt(path_px * COVERAGE_SLOPE_VARIATION / (8.0 * budget * peak)))
+    peak_path = path_px if peak_path_px is None else peak_path_px
+    peak = min(1.0, 2.0 * max(radius_px, 0.5) / peak_path) if peak_path > 0.0 else 1.0
+    n = math.ceil(math.sqrt(path_px * slope_variation / (8.0 * budget * peak)))
     return int(min(cap, max(1, n)))
+
+
+def occluding_slope_factor(scenario: Scenario) -> float:
+    """How much more than a bare silhouette's ``COVERAGE_SLOPE_VARIATION`` a pixel's slope may
+    vary where dark solids can cross a marker. The visible part of a pixel P is (P n D) less
+    (P n D n B), D the silhouette and B a convex body's image, so c = c_D - c_DB. For convex D and B
+    each moving along a line, {(y, t): y in P n D_t n B_t} is convex, so by Brunn-Minkowski the
+    area of its sections, c_DB(t), is log-concave, hence rises and falls once, as c_D does: each
+    varies by at most 4 times its largest slope. c_DB's slope is the flux through D's boundary
+    plus that through B's, each at most the pixel's width (sqrt 2) times its speed: sqrt 2 where
+    B moves with D (a tool's own body, to first order: their image motions differ by the
+    perspective of their few mm), 2 sqrt 2 where it moves on its own (an occluder). Hence V x 2
+    with tool bodies, x 3 with occluders; 1 without either."""
+    if scenario.occluders:
+        return 3.0
+    return 2.0 if any(ti.tool.body is not None for ti in scenario.tools) else 1.0
+
+
+def _solid_paths_px(scenario: Scenario, camera: int, cam, t: np.ndarray, poses: list) -> float:
+    """The longest image path over the probe times t of any vertex of the tools' bodies and the
+    occluders (those wholly in front of the near plane): how far a body's edge can sweep across a
+    marker's pixels during the exposure (a rigid solid's velocity is affine in position, so along
+    an edge at most its ends'). 0 without any."""
+    verts = []
+    for (R, p), ti in zip(poses, scenario.tools):
+        if ti.tool.body is not None:
+            verts.append(apply(R, p, np.asarray(ti.tool.body.trimesh().vertices)))
+    if scenario.occluders:
+        from tracksynth.scene.occluders import occluder_bodies
+
+        verts += [v for v, _ in occluder_bodies(scenario.occluders, scenario.rig.T_cam_cam1(camera), t)]
+    longest = 0.0
+    for v in verts:  # (T, V, 3) or (3, T, V, 3)
+        front = np.all(v[..., 2] > ZNEAR_MM, axis=tuple(range(v.ndim - 2)))  # (V,)
+        if not front.any():
+            continue
+        uv = cam.project(v[..., front, :])
+        step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)  # (..., T - 1, V)
+        with np.errstate(invalid="ignore"):
+            path = step.sum(axis=-2)
+        path = path[np.isfinite(path)]
+        if path.size:
+            longest = max(longest, float(path.max()))
+    return longest
 
 
 def _probe_times(scenario: Scenario, camera: int, timing: FrameTiming) -> np.ndarray:
@@ -260,7 +308,8 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
     cam = scenario.rig.cameras()[camera]
     t = _probe_times(scenario, camera, timing)
     # all tools' markers at once: (T, M, 2) or (3, T, M, 2), M over every tool
-    x_probe = _markers_cam(scenario, _poses_cam(scenario, camera, t))
+    poses = _poses_cam(scenario, camera, t)
+    x_probe = _markers_cam(scenario, poses)
     uv = cam.project(x_probe)
     step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)
     lead = tuple(range(step.ndim - 1))
@@ -274,11 +323,16 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
         r_mm = min(ti.tool.radius_mm for ti in scenario.tools)
         z = float(np.max(x)) if np.all(x > 0) else float("inf")
         radius_px = min(cam.fx_px, cam.fy_px) * r_mm / z if np.isfinite(z) else 0.5
+        # a body's or an occluder's edge sweeping across a marker's pixels: its own path, and the
+        # larger slope variation (occluding_slope_factor)
+        factor = occluding_slope_factor(scenario)
+        sweep = max(longest, _solid_paths_px(scenario, camera, cam, t, poses)) if factor > 1.0 else longest
+        V = factor * COVERAGE_SLOPE_VARIATION
         if rs.profile != "flat" and rs.profile_exponent > 0.0:  # the same bound, the profile's peak
             from .profile import profile_instants
 
-            return profile_instants(longest, radius_px, rs.profile_exponent, TIME_BUDGET, COVERAGE_SLOPE_VARIATION)
-        return analytic_instants(longest, radius_px)
+            return profile_instants(sweep, radius_px, rs.profile_exponent, TIME_BUDGET, V)
+        return analytic_instants(sweep, radius_px, slope_variation=V, peak_path_px=longest)
     need = math.ceil(longest / rs.max_step_px) if longest > 0 else 1
     return int(min(rs.max_time_samples, max(need, rs.min_passes)))
 

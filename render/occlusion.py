@@ -45,14 +45,12 @@ lens the true image of an edge is a curve within that edge's sagitta of the chor
 the renderer's, as before, not part of this bound.
 
 Motion blur: every instant of the analytic path's (``frames.choose_instants``) is resolved
-exactly as above and the image is their mean. The time quadrature's bound there takes the slope
-of a bare silhouette's coverage to vary by at most V = 4 sqrt(2) a pixel crossing; a pixel's
-visible area is bounded by the rim's arc and the body's straight edges, the slope is the sum over
-those pieces of their normal speed times their length inside the pixel, and a straight edge's
-length inside the pixel rises to at most the diagonal and falls back once, so each edge across
-the pixel adds up to as much again: with a body the midpoint rule's error can reach twice what
-the instants were chosen for (0.2 % of the peak instead of 0.1 %). The instants are not raised
-for it (a limitation, stated in docs/pipeline.md; measured 1e-4 of the peak).
+exactly as above and the image is their mean. With a body or an occluder in the scene those
+instants are chosen for a larger slope variation and the solids' own image paths
+(``frames.occluding_slope_factor``, ``frames._solid_paths_px``): the visible part is
+c_D - c_DB, each term log-concave along linear motions (Brunn-Minkowski), so V is twice a bare
+silhouette's where the body moves with the sphere and three times where it moves on its own,
+and the time error stays within the 0.1 % the instants are chosen for.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from tracksynth.render import coverage, occlusion
-from tracksynth.render.frames import analytic_instants
+from tracksynth.render.frames import COVERAGE_SLOPE_VARIATION, TIME_BUDGET, analytic_instants
 from tracksynth.render.renderer import GL_MIN_PASSES, ZNEAR_MM, Bodies, Renderer, Spheres
 from tracksynth.scene import Camera
 
@@ -257,7 +257,9 @@ def test_a_moving_marker_and_body_match_a_dense_time_reference(renderer, name, d
     direction = np.array([0.8, 0.6, 0.05])
     shift = path_px / camera.fx_px * C0[2] * direction / np.linalg.norm(direction)  # mm over the exposure
     at = lambda s: (C0 + s[:, None] * shift, V0[None] + s[:, None, None] * shift)
-    n = analytic_instants(path_px, diameter_px / 2.0)
+    # the instants as frames.choose_instants picks them for a scene with a tool body: V twice a
+    # bare silhouette's (frames.occluding_slope_factor), so the time error is within its budget
+    n = analytic_instants(path_px, diameter_px / 2.0, slope_variation=2 * COVERAGE_SLOPE_VARIATION)
     Cn, Vn = at((np.arange(n) + 0.5) / n)
     new, old = render_both(renderer, camera, Cn, Vn, F, radius_mm)
     Cr, Vr = at((np.arange(REF_INSTANTS) + 0.5) / REF_INSTANTS)
@@ -267,9 +269,9 @@ def test_a_moving_marker_and_body_match_a_dense_time_reference(renderer, name, d
     _, bound = stated_bound(camera, Cn, Vn, F, radius_mm, (u0, v0, w, h))
     peak = ref.max()
     ref_err = path_px * 2 * 4 * math.sqrt(2) / (8 * REF_INSTANTS ** 2) + ref_error_px(diameter_px / 2, 1024)
-    # the renderer's instants are chosen for a bare marker's V (0.1 % of the peak); a body edge
-    # across the pixel may double V, so its time error is up to 0.2 % of the peak
-    time_err = 2 * 1e-3 * peak
+    # the midpoint rule's bound L V / (8 n^2) with V = 2 x 4 sqrt(2) (a body moving with the
+    # sphere: c = c_D - c_DB, each log-concave along the path), n chosen to meet TIME_BUDGET
+    time_err = TIME_BUDGET * peak
     out = {}
     for key, img in (("new", new), ("old", old)):
         img = img[v0:v0 + h, u0:u0 + w]
