@@ -320,14 +320,8 @@ def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: 
     if not active.any():
         return out
     # every grid edge once (neighbouring pixels share them), then a pixel is four signed sums
-    h0, h1 = _edge_profile(w[..., :, :-1, :], w[..., :, 1:, :], m)
-    v0, v1 = _edge_profile(w[..., :-1, :, :], w[..., 1:, :, :], m)
-    m0 = _per_pixel(h0, v0)
-    m1 = np.stack([_per_pixel(h1[..., 0], v1[..., 0]), _per_pixel(h1[..., 1], v1[..., 1])], axis=-1)
-    lens = camera.has_distortion
-    ha, hm = _cross_terms(w[..., :, :-1, :], w[..., :, 1:, :], lens)
-    va, vm = _cross_terms(w[..., :-1, :, :], w[..., 1:, :, :], lens)
-    whole = _per_pixel(ha, va)
+    m0, m1, whole, mall = _grid_moments(camera, w, m)
+    lens = mall is not None
     at = np.nonzero(active & (m0 > 0.0))
     if not len(at[0]):
         return out
@@ -344,7 +338,6 @@ def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: 
     x = to_plane(m1[at] / m0[at][:, None])  # the profile-weighted centroid of each region
     value = m0[at] * (gg / (1.0 + np.sum(x * x, axis=-1))) ** m
     if lens:
-        mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
         xa = to_plane(mall[at] / whole[at][:, None])
         value = value * np.linalg.det(camera.distortion_jacobian(x)) / np.linalg.det(camera.distortion_jacobian(xa))
     value = value / whole[at]
@@ -371,11 +364,11 @@ def profile_box(camera, x0: np.ndarray, A: np.ndarray, g: np.ndarray, exponent: 
     return out
 
 
-def _subdivided(camera, w: np.ndarray, m: float, g: np.ndarray, xc: np.ndarray, aa, bb, ddp) -> np.ndarray:
-    """Pixels' mean profile with W (and through a lens det J) taken at each of their k x k
-    sub-cells' profile-weighted centroids: ``sum m0 W det J / sum area det J`` over the
-    sub-cells, from their corners ``w`` (P, k+1, k+1, 2) in disc coordinates (silhouettes by
-    pixel: ``g`` (P,) ``sphere_weights``, ``xc``, ``aa``, ``bb``, ``ddp`` its centre and A)."""
+def _grid_moments(camera, w: np.ndarray, m: float):
+    """Over a grid of cell corners ``w`` (..., r+1, c+1, 2) in disc coordinates, each grid edge
+    evaluated once (neighbouring cells share them): every cell's profile integral m0 and first
+    moment m1 (..., 2), its area ``whole``, and through a lens its area's first moment ``mall``
+    (..., 2; None without one)."""
     h0, h1 = _edge_profile(w[..., :, :-1, :], w[..., :, 1:, :], m)
     v0, v1 = _edge_profile(w[..., :-1, :, :], w[..., 1:, :, :], m)
     m0 = _per_pixel(h0, v0)
@@ -383,7 +376,19 @@ def _subdivided(camera, w: np.ndarray, m: float, g: np.ndarray, xc: np.ndarray, 
     lens = camera.has_distortion
     ha, hm = _cross_terms(w[..., :, :-1, :], w[..., :, 1:, :], lens)
     va, vm = _cross_terms(w[..., :-1, :, :], w[..., 1:, :, :], lens)
-    whole = _per_pixel(ha, va)  # (P, k, k)
+    mall = None
+    if lens:
+        mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
+    return m0, m1, _per_pixel(ha, va), mall
+
+
+def _subdivided(camera, w: np.ndarray, m: float, g: np.ndarray, xc: np.ndarray, aa, bb, ddp) -> np.ndarray:
+    """Pixels' mean profile with W (and through a lens det J) taken at each of their k x k
+    sub-cells' profile-weighted centroids: ``sum m0 W det J / sum area det J`` over the
+    sub-cells, from their corners ``w`` (P, k+1, k+1, 2) in disc coordinates (silhouettes by
+    pixel: ``g`` (P,) ``sphere_weights``, ``xc``, ``aa``, ``bb``, ``ddp`` its centre and A)."""
+    m0, m1, whole, mall = _grid_moments(camera, w, m)  # (P, k, k)
+    lens = mall is not None
     e = (slice(None), None, None)
 
     def to_plane(c):
@@ -395,7 +400,6 @@ def _subdivided(camera, w: np.ndarray, m: float, g: np.ndarray, xc: np.ndarray, 
         x = to_plane(np.where(some[..., None], m1 / np.where(some, m0, 1.0)[..., None], 0.0))
     part = np.where(some, m0 * (g[e] / (1.0 + np.sum(x * x, axis=-1))) ** m, 0.0)
     if lens:
-        mall = np.stack([_per_pixel(hm[..., 0], vm[..., 0]), _per_pixel(hm[..., 1], vm[..., 1])], axis=-1)
         xa = to_plane(mall / whole[..., None])
         part = part * np.linalg.det(camera.distortion_jacobian(x))
         whole = whole * np.linalg.det(camera.distortion_jacobian(xa))
