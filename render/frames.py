@@ -181,7 +181,7 @@ def analytic_instants(path_px: float, radius_px: float, budget: float = TIME_BUD
 
     A pixel's coverage c(x) along the path is continuous with a derivative of bounded variation
     V (``slope_variation``: ``COVERAGE_SLOPE_VARIATION`` for bare silhouettes, more where a body
-    can cross one, ``occluding_slope_factor``); the midpoint rule on a step of s px errs by at
+    can cross one, ``OCCLUDING_SLOPE_FACTOR``); the midpoint rule on a step of s px errs by at
     most s^2 V / 8 per unit of travel, so the exposure mean errs by at most s^2 V / (8 L) = L V /
     (8 n^2) for a path of L px (the fastest moving thing's) in n steps. The peak of the blurred
     image is at least about min(1, 2 R / L') for a silhouette of radius R px moving L' px
@@ -195,47 +195,58 @@ def analytic_instants(path_px: float, radius_px: float, budget: float = TIME_BUD
     return int(min(cap, max(1, n)))
 
 
-def occluding_slope_factor(scenario: Scenario) -> float:
-    """How much more than a bare silhouette's ``COVERAGE_SLOPE_VARIATION`` a pixel's slope may
-    vary where dark solids can cross a marker. The visible part of a pixel P is (P n D) less
-    (P n D n B), D the silhouette and B a convex body's image, so c = c_D - c_DB. For convex D and B
-    each moving along a line, {(y, t): y in P n D_t n B_t} is convex, so by Brunn-Minkowski the
-    area of its sections, c_DB(t), is log-concave, hence rises and falls once, as c_D does: each
-    varies by at most 4 times its largest slope. c_DB's slope is the flux through D's boundary
-    plus that through B's, each at most the pixel's width (sqrt 2) times its speed: sqrt 2 where
-    B moves with D (a tool's own body, to first order: their image motions differ by the
-    perspective of their few mm), 2 sqrt 2 where it moves on its own (an occluder). Hence V x 2
-    with tool bodies, x 3 with occluders; 1 without either."""
-    if scenario.occluders:
-        return 3.0
-    return 2.0 if any(ti.tool.body is not None for ti in scenario.tools) else 1.0
+#: how much more than a bare silhouette's ``COVERAGE_SLOPE_VARIATION`` a pixel's slope may vary
+#: where a dark solid crosses a marker (``_crossing_solid_path_px``). The visible part of a pixel
+#: P is (P n D) less (P n D n B), D the silhouette and B a convex solid's image, so c = c_D - c_DB.
+#: For convex D and B each moving along a line, {(y, t): y in P n D_t n B_t} is convex, so by
+#: Brunn-Minkowski the area of its sections, c_DB(t), is log-concave: it rises and falls once, as
+#: c_D does, and each varies by at most 4 times its largest slope. c_D's slope is at most the
+#: pixel's width (sqrt 2) times D's speed, c_DB's the flux through D's boundary plus that through
+#: B's, at most sqrt 2 times each one's speed: with L the fastest image path, V <= (1 + 2) x 4
+#: sqrt 2. (A tool's own body moving with its spheres would allow 2, but rotations and other
+#: tools' bodies move on their own, so one factor for all.)
+OCCLUDING_SLOPE_FACTOR = 3.0
 
 
-def _solid_paths_px(scenario: Scenario, camera: int, cam, t: np.ndarray, poses: list) -> float:
-    """The longest image path over the probe times t of any vertex of the tools' bodies and the
-    occluders (those wholly in front of the near plane): how far a body's edge can sweep across a
-    marker's pixels during the exposure (a rigid solid's velocity is affine in position, so along
-    an edge at most its ends'). 0 without any."""
-    verts = []
-    for (R, p), ti in zip(poses, scenario.tools):
-        if ti.tool.body is not None:
-            verts.append(apply(R, p, np.asarray(ti.tool.body.trimesh().vertices)))
+def _crossing_solid_path_px(scenario: Scenario, camera: int, cam, t: np.ndarray, poses: list,
+                            marker_uv: np.ndarray, reach_px: float) -> float:
+    """The longest image path over the probe times t of any vertex of a tool body or an occluder
+    whose image comes within ``reach_px`` of a marker's (``marker_uv`` (..., T, M, 2), the
+    probes' marker centres): how far a solid's edge can sweep across a marker's pixels during
+    the exposure; 0 where no solid comes near a marker. A solid with a vertex behind the near
+    plane counts its vertices in front. The path is taken at the vertices: a rigid solid's
+    velocity is affine in position, so in 3D an edge moves at most as fast as its faster end;
+    in the image, perspective (speed over depth, Z^-2) can make an edge's middle faster by the
+    ratio of its ends' depths, which for a body or hand well away from the camera (depth
+    spread a few % of the depth) is within the bound's margin, and is not bounded further."""
+    verts = [apply(R, p, np.asarray(ti.tool.body.trimesh().vertices))
+             for (R, p), ti in zip(poses, scenario.tools) if ti.tool.body is not None]
     if scenario.occluders:
         from tracksynth.scene.occluders import occluder_bodies
 
         verts += [v for v, _ in occluder_bodies(scenario.occluders, scenario.rig.T_cam_cam1(camera), t)]
+    if not verts:
+        return 0.0
+    m = marker_uv.reshape(-1, 2)
+    m = m[np.all(np.isfinite(m), axis=1)]
+    if not len(m):
+        return 0.0
+    lo, hi = m.min(axis=0) - reach_px, m.max(axis=0) + reach_px  # every marker's image, with its reach
     longest = 0.0
     for v in verts:  # (T, V, 3) or (3, T, V, 3)
         front = np.all(v[..., 2] > ZNEAR_MM, axis=tuple(range(v.ndim - 2)))  # (V,)
         if not front.any():
             continue
         uv = cam.project(v[..., front, :])
+        ok = np.all(np.isfinite(uv), axis=tuple(range(uv.ndim - 3)) + (uv.ndim - 3, uv.ndim - 1))  # (V,)
+        if not ok.any():
+            continue
+        uv = uv[..., ok, :]
+        flat = uv.reshape(-1, 2)
+        if np.any(flat.max(axis=0) < lo) or np.any(flat.min(axis=0) > hi):
+            continue  # its image never comes near a marker's
         step = np.linalg.norm(np.diff(uv, axis=-3), axis=-1)  # (..., T - 1, V)
-        with np.errstate(invalid="ignore"):
-            path = step.sum(axis=-2)
-        path = path[np.isfinite(path)]
-        if path.size:
-            longest = max(longest, float(path.max()))
+        longest = max(longest, float(step.sum(axis=-2).max()))
     return longest
 
 
@@ -304,6 +315,8 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
     if rs.time_samples > 0:
         return rs.time_samples
     if not scenario.tools:
+        if analytic and scenario.occluders and scenario.strays:  # still strays, moving occluders
+            return _stray_instants(scenario, camera, timing)
         return 1 if analytic else rs.min_passes
     cam = scenario.rig.cameras()[camera]
     t = _probe_times(scenario, camera, timing)
@@ -323,18 +336,36 @@ def choose_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int
         r_mm = min(ti.tool.radius_mm for ti in scenario.tools)
         z = float(np.max(x)) if np.all(x > 0) else float("inf")
         radius_px = min(cam.fx_px, cam.fy_px) * r_mm / z if np.isfinite(z) else 0.5
-        # a body's or an occluder's edge sweeping across a marker's pixels: its own path, and the
-        # larger slope variation (occluding_slope_factor)
-        factor = occluding_slope_factor(scenario)
-        sweep = max(longest, _solid_paths_px(scenario, camera, cam, t, poses)) if factor > 1.0 else longest
-        V = factor * COVERAGE_SLOPE_VARIATION
+        # a body's or an occluder's edge sweeping across a marker's pixels: its own path and a
+        # larger slope variation (OCCLUDING_SLOPE_FACTOR); the blurred peak stays the markers'
+        zmin = float(np.min(x_probe[..., 2])) if np.all(x_probe[..., 2] > 0) else float("inf")
+        reach = max(cam.fx_px, cam.fy_px) * max(ti.tool.radius_mm for ti in scenario.tools) / zmin + 2.0
+        sweep = _crossing_solid_path_px(scenario, camera, cam, t, poses, uv, reach) if np.isfinite(reach) else 0.0
+        V = COVERAGE_SLOPE_VARIATION * (OCCLUDING_SLOPE_FACTOR if sweep > 0.0 else 1.0)
+        sweep = max(sweep, longest)
         if rs.profile != "flat" and rs.profile_exponent > 0.0:  # the same bound, the profile's peak
             from .profile import profile_instants
 
-            return profile_instants(sweep, radius_px, rs.profile_exponent, TIME_BUDGET, V)
+            return profile_instants(sweep, radius_px, rs.profile_exponent, TIME_BUDGET, V, peak_path_px=longest)
         return analytic_instants(sweep, radius_px, slope_variation=V, peak_path_px=longest)
     need = math.ceil(longest / rs.max_step_px) if longest > 0 else 1
     return int(min(rs.max_time_samples, max(need, rs.min_passes)))
+
+
+def _stray_instants(scenario: Scenario, camera: int, timing: FrameTiming) -> int:
+    """``choose_instants`` for a scene of still strays and occluders alone: the occluders' sweep
+    across the strays sets the instants, as it does across markers."""
+    cam = scenario.rig.cameras()[camera]
+    t = _probe_times(scenario, camera, timing)
+    x = _strays_cam(scenario, camera)
+    if not np.all(x[:, 2] > 0):
+        return 1
+    uv = cam.project(x)
+    reach = max(cam.fx_px, cam.fy_px) * max(s.radius_mm for s in scenario.strays) / float(x[:, 2].min()) + 2.0
+    sweep = _crossing_solid_path_px(scenario, camera, cam, t, [], uv, reach)
+    radius_px = min(cam.fx_px, cam.fy_px) * min(s.radius_mm for s in scenario.strays) / float(x[:, 2].max())
+    return analytic_instants(sweep, radius_px, slope_variation=OCCLUDING_SLOPE_FACTOR * COVERAGE_SLOPE_VARIATION,
+                             peak_path_px=0.0)
 
 
 def render_camera_frame(renderer: Renderer, scenario: Scenario, frame: int, camera: int,

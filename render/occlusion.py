@@ -45,12 +45,11 @@ lens the true image of an edge is a curve within that edge's sagitta of the chor
 the renderer's, as before, not part of this bound.
 
 Motion blur: every instant of the analytic path's (``frames.choose_instants``) is resolved
-exactly as above and the image is their mean. With a body or an occluder in the scene those
-instants are chosen for a larger slope variation and the solids' own image paths
-(``frames.occluding_slope_factor``, ``frames._solid_paths_px``): the visible part is
-c_D - c_DB, each term log-concave along linear motions (Brunn-Minkowski), so V is twice a bare
-silhouette's where the body moves with the sphere and three times where it moves on its own,
-and the time error stays within the 0.1 % the instants are chosen for.
+exactly as above and the image is their mean. Where a body's or an occluder's image comes near a
+marker's, those instants are chosen for the solid's own image path and a slope variation three
+times a bare silhouette's (``frames.OCCLUDING_SLOPE_FACTOR``, ``frames._crossing_solid_path_px``:
+the visible part is c_D - c_DB, each term log-concave along linear motions by Brunn-Minkowski),
+so the time error stays within the 0.1 % the instants are chosen for.
 """
 
 from __future__ import annotations

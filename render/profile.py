@@ -488,7 +488,7 @@ def blurred_peak_bound(exponent: float, radius_px: float, path_px: float) -> flo
 
 
 def profile_instants(path_px: float, radius_px: float, exponent: float, budget: float, slope_variation: float,
-                     cap: int = 1024) -> int:
+                     cap: int = 1024, peak_path_px: float | None = None) -> int:
     """Midpoint-rule instants for the cosine profile (``frames.analytic_instants``'s bound with
     the profile's peak).
 
@@ -499,10 +499,11 @@ def profile_instants(path_px: float, radius_px: float, exponent: float, budget: 
     variation is at most twice its largest value, the edge's length (1 px) times the profile's
     largest value (1). With sum |e . normal| <= 2 sqrt(2) over the edges, the slope's variation
     is at most 4 sqrt(2), the flat profile's ``slope_variation``: the error stays L V / (8 n^2),
-    now against ``blurred_peak_bound``. A static marker is exact at one instant."""
+    now against ``blurred_peak_bound`` (of the markers' own path ``peak_path_px`` where a faster
+    solid sets ``path_px``; ``path_px`` by default). A static scene is exact at one instant."""
     if not path_px > 0.0:
         return 1
-    peak = blurred_peak_bound(exponent, radius_px, path_px)
+    peak = blurred_peak_bound(exponent, radius_px, path_px if peak_path_px is None else peak_path_px)
     n = math.ceil(math.sqrt(path_px * slope_variation / (8.0 * budget * peak)))
     return int(min(cap, max(1, n)))
 

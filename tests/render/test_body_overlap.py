@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from tracksynth.render import coverage, occlusion
-from tracksynth.render.frames import COVERAGE_SLOPE_VARIATION, TIME_BUDGET, analytic_instants
+from tracksynth.render.frames import COVERAGE_SLOPE_VARIATION, OCCLUDING_SLOPE_FACTOR, TIME_BUDGET, analytic_instants
 from tracksynth.render.renderer import GL_MIN_PASSES, ZNEAR_MM, Bodies, Renderer, Spheres
 from tracksynth.scene import Camera
 
@@ -257,9 +257,9 @@ def test_a_moving_marker_and_body_match_a_dense_time_reference(renderer, name, d
     direction = np.array([0.8, 0.6, 0.05])
     shift = path_px / camera.fx_px * C0[2] * direction / np.linalg.norm(direction)  # mm over the exposure
     at = lambda s: (C0 + s[:, None] * shift, V0[None] + s[:, None, None] * shift)
-    # the instants as frames.choose_instants picks them for a scene with a tool body: V twice a
-    # bare silhouette's (frames.occluding_slope_factor), so the time error is within its budget
-    n = analytic_instants(path_px, diameter_px / 2.0, slope_variation=2 * COVERAGE_SLOPE_VARIATION)
+    # the instants as frames.choose_instants picks them where a body crosses a marker: V three
+    # times a bare silhouette's (frames.OCCLUDING_SLOPE_FACTOR), so the time error is within budget
+    n = analytic_instants(path_px, diameter_px / 2.0, slope_variation=OCCLUDING_SLOPE_FACTOR * COVERAGE_SLOPE_VARIATION)
     Cn, Vn = at((np.arange(n) + 0.5) / n)
     new, old = render_both(renderer, camera, Cn, Vn, F, radius_mm)
     Cr, Vr = at((np.arange(REF_INSTANTS) + 0.5) / REF_INSTANTS)
@@ -269,8 +269,8 @@ def test_a_moving_marker_and_body_match_a_dense_time_reference(renderer, name, d
     _, bound = stated_bound(camera, Cn, Vn, F, radius_mm, (u0, v0, w, h))
     peak = ref.max()
     ref_err = path_px * 2 * 4 * math.sqrt(2) / (8 * REF_INSTANTS ** 2) + ref_error_px(diameter_px / 2, 1024)
-    # the midpoint rule's bound L V / (8 n^2) with V = 2 x 4 sqrt(2) (a body moving with the
-    # sphere: c = c_D - c_DB, each log-concave along the path), n chosen to meet TIME_BUDGET
+    # the midpoint rule's bound L V / (8 n^2) with V = 3 x 4 sqrt(2) (c = c_D - c_DB, each
+    # log-concave along the path), n chosen to meet TIME_BUDGET
     time_err = TIME_BUDGET * peak
     out = {}
     for key, img in (("new", new), ("old", old)):

@@ -1,6 +1,7 @@
 """A dark solid moving across a still marker during the exposure: the analytic path's instants
-come from the solid's own image path (``frames.choose_instants``, ``_solid_paths_px``), not only
-the markers', so its sweep is integrated in time to the stated bound. Before, a still marker
+come from the solid's own image path where it comes near a marker's (``frames.choose_instants``,
+``_crossing_solid_path_px``), not only the markers', so its sweep is integrated in time to the
+stated bound. Before, a still marker
 meant one instant, and an occluder crossing it was drawn frozen at mid-exposure."""
 
 import math
@@ -8,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from tracksynth.render.frames import (COVERAGE_SLOPE_VARIATION, TIME_BUDGET, analytic_instants, choose_instants,
-                                      frame_timing, occluding_slope_factor, render_camera_frame)
+from tracksynth.render.frames import (COVERAGE_SLOPE_VARIATION, OCCLUDING_SLOPE_FACTOR, TIME_BUDGET,
+                                      analytic_instants, choose_instants, frame_timing, render_camera_frame)
 from tracksynth.render.renderer import SHADER_ERROR_PER_RADIUS, Renderer
 from tracksynth.render.occlusion import OCCLUSION_CELLS
 from tracksynth.scene import (ExposureTiming, Linear, Pose, RenderSettings, Scenario, Sensor, Static,
@@ -54,11 +55,26 @@ def _sweeping():
 
 def test_still_markers_and_still_solids_need_one_instant():
     s = _scenario(Static(Pose(t_mm=tuple(RAY + [8.0, 0.0, 0.0]))))
-    assert occluding_slope_factor(s) == 3.0
     assert choose_instants(s, 0, frame_timing(s, 0, 0)) == 1
     bare = Scenario(frames=1, noise=False, timing=TIMING, tools=(ToolInstance(TOOL, Static(POSE)),))
-    assert occluding_slope_factor(bare) == 1.0
     assert choose_instants(bare, 0, frame_timing(bare, 0, 0)) == 1
+
+
+def test_a_solid_moving_far_from_every_marker_leaves_one_instant():
+    # the plate 400 mm to the side of the still tool, close to the camera and fast: its image
+    # never comes near a marker's, so it asks for nothing (it is not near any marker's pixels)
+    far = Linear(Pose(t_mm=(400.0, 0.0, 60.0)), velocity_mm_s=(0.0, 100.0, 0.0))
+    s = _scenario(far)
+    assert choose_instants(s, 0, frame_timing(s, 0, 0)) == 1
+
+
+def test_an_occluder_sweeping_still_strays_alone_sets_the_instants():
+    # no tool: strays (bright still spots) under the sweeping plate are integrated as markers are
+    from tracksynth.scene import Stray
+
+    s = _scenario(_sweeping())
+    s = s.replace(tools=(), strays=(Stray(tuple(X[0]), TOOL.radius_mm),))
+    assert choose_instants(s, 0, frame_timing(s, 0, 0)) > 50
 
 
 def test_an_occluder_sweeping_a_still_marker_sets_the_instants_from_its_own_path():
@@ -72,7 +88,7 @@ def test_an_occluder_sweeping_a_still_marker_sets_the_instants_from_its_own_path
     ends = cam.project(np.array([centre(tm.t_exposure_start_s), centre(tm.t_exposure_start_s + tm.exposure_s)]))
     path = float(np.linalg.norm(ends[1] - ends[0]))
     n = choose_instants(s, 0, tm)
-    V = 3.0 * COVERAGE_SLOPE_VARIATION
+    V = OCCLUDING_SLOPE_FACTOR * COVERAGE_SLOPE_VARIATION
     radius_px = cam.fx_px * TOOL.radius_mm / 950.0
     lo = analytic_instants(0.98 * path, radius_px, slope_variation=V, peak_path_px=0.0)
     hi = analytic_instants(1.02 * path, radius_px, slope_variation=V, peak_path_px=0.0)
@@ -95,7 +111,9 @@ def test_an_occluder_sweeping_a_still_marker_matches_a_dense_time_reference(rend
     radius_px = 620.0 * TOOL.radius_mm / 950.0
     # time budget; the shader's float32 bound (per radius) and the occlusion cells' (a few cells
     # of 1 / 16^2 a crossing) over the budget's other half; half a DN of each image's rounding
-    spatial = SHADER_ERROR_PER_RADIUS * (radius_px + 1.0) + 4.0 / OCCLUSION_CELLS ** 2
+    # (the occlusion cells: a straight edge meets a rim at most twice in a pixel, and each
+    # crossing point's cells partly inside both are at most a 2 x 2 block, each 1 / N^2)
+    spatial = SHADER_ERROR_PER_RADIUS * (radius_px + 1.0) + 2 * 4.0 / OCCLUSION_CELLS ** 2
     tol = (TIME_BUDGET + spatial) * peak + 1.0
     err = np.abs(a - r).max()
     assert chosen.n_instants > 1 and err <= tol, (chosen.n_instants, err / peak)

@@ -63,10 +63,11 @@ def test_global_shutter_renders_are_byte_identical_to_before_the_rolling_shutter
     place of 4x4 supersampling at 8 offsets): noise off, those 16 marker images (4 markers, 2
     frames, 2 cameras) moved by 0.0032 px RMS, 0.0051 px at most, 282 pixels by up to 5 DN, the
     other 16 not at all; noise on, the changed values redraw the shot noise after them, and all 32
-    moved, 0.0045 px RMS, 0.0093 px at most. The instants chosen for a scene with a tool body
-    (frames.occluding_slope_factor: V twice a bare silhouette's, 31 -> 43 and 29 -> 41 instants):
-    noise off 3 pixels by 1 DN, the 36 blobs moved 0.0003 px RMS, 0.0011 at most; noise on 318
-    pixels by up to 4 DN (the shot noise redrawn after them), 0.0029 px RMS, 0.0083 at most."""
+    moved, 0.0045 px RMS, 0.0093 px at most. The instants chosen where a body's image comes near
+    the markers' (frames.OCCLUDING_SLOPE_FACTOR: V three times a bare silhouette's, 31 -> 53 and
+    29 -> 50 instants), against the markers' own instants: noise off 4 pixels by 1 DN, the 36
+    blobs moved 0.0003 px RMS, 0.0011 at most; noise on 319 pixels by up to 4 DN (the shot noise
+    redrawn after them), 0.0028 px RMS, 0.0083 at most."""
     extra = Scenario.from_toml('''
 [[tools]]
 name = "pointer"
@@ -94,7 +95,7 @@ radius_mm = 3.0
                 assert all(m[-1] == cf.timing.t_capture_s for m in cf.markers)  # global: the frame's instant
     finally:
         r.close()
-    assert h.hexdigest() == "4bc8465050a5071faa3c928c60cfffbc9851bb6c0bfc0365023e7785a5b10875"
+    assert h.hexdigest() == "38217c648edf7923519140927b167ca5b96011a2c6fcd9f139bfb37b998a6b32"
 
 
 def test_each_row_is_the_global_shutter_image_of_its_own_window(renderer):
