@@ -211,9 +211,10 @@ OCCLUDING_SLOPE_FACTOR = 3.0
 def _crossing_solid_path_px(scenario: Scenario, camera: int, cam, t: np.ndarray, poses: list,
                             marker_uv: np.ndarray, reach_px: float) -> float:
     """The longest image path over the probe times t of any vertex of a tool body or an occluder
-    whose image comes within ``reach_px`` of a marker's (``marker_uv`` (..., T, M, 2), the
-    probes' marker centres): how far a solid's edge can sweep across a marker's pixels during
-    the exposure; 0 where no solid comes near a marker. A solid with a vertex behind the near
+    whose image's box over the probes meets the markers' (``marker_uv`` (..., T, M, 2), the
+    probes' marker centres, their box widened by ``reach_px``: a conservative test of coming near
+    a marker): how far a solid's edge can sweep across a marker's pixels during the exposure; 0
+    where no solid's box meets the markers'. A solid with a vertex behind the near
     plane counts its vertices in front. The path is taken at the vertices: a rigid solid's
     velocity is affine in position, so in 3D an edge moves at most as fast as its faster end;
     in the image, perspective (speed over depth, Z^-2) can make an edge's middle faster by the
